@@ -1,0 +1,33 @@
+"""flycompile: a declarative musculoskeletal model compiler for insect legs.
+
+spec.yaml --load--> Spec --lower--> Model --backends--> MJCF / .osim; experiments run on the Model.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from .errors import FlycompileError, SpecError
+from .load import LoadedSpec, load_spec
+from .lower import lower
+from .model import Model
+from .plugins import Artifact, CompileOptions
+
+__version__ = "0.1.0"
+
+
+def load_model(path: str | Path) -> Model:
+    """Load, validate and lower a spec file."""
+    loaded = load_spec(path)
+    return lower(loaded.spec, source=str(Path(path).resolve()))
+
+
+def compile_model(model: Model, target: str, options: CompileOptions | None = None) -> Artifact:
+    """Compile a Model with the backend registered as `target` ('mjcf', 'osim')."""
+    from .plugins import backend
+
+    return backend(target).compile(model, options or CompileOptions())
+
+
+__all__ = ["load_spec", "load_model", "lower", "compile_model", "Model", "LoadedSpec", "Artifact",
+           "CompileOptions", "SpecError", "FlycompileError", "__version__"]

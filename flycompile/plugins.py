@@ -1,0 +1,99 @@
+"""The plugin interface and registry: backends and experiments found through entry points, loaded lazily by name.
+
+Entry-point groups: ``flycompile.backends`` and ``flycompile.experiments``.
+A backend is a class with ``name``, ``suffix`` and ``compile(model, options) -> Artifact``
+(optionally ``check(artifact, directory)``); built-in backends use only this public API.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from importlib import metadata
+from pathlib import Path
+from typing import ClassVar
+
+from .errors import UnknownPluginError
+
+GROUPS = {"backend": "flycompile.backends", "experiment": "flycompile.experiments"}
+
+
+@dataclass(frozen=True)
+class Artifact:
+    """Compiled output: file name -> bytes, the main model first; meshes alongside."""
+
+    files: dict[str, bytes]
+    main: str
+
+    def write(self, outdir: str | Path) -> list[Path]:
+        """Write every file atomically (temporary file, then rename); returns the paths, main first."""
+        from .io import atomic_write_bytes
+
+        outdir = Path(outdir)
+        written = []
+        for name in [self.main] + [n for n in self.files if n != self.main]:
+            p = outdir / name
+            atomic_write_bytes(p, self.files[name])
+            written.append(p)
+        return written
+
+
+@dataclass(frozen=True)
+class CompileOptions:
+    """Options shared by backends; backends read only what they understand."""
+
+    timestep: float = 1e-4  # s
+    mesh_dir: str = "meshes"  # folder (relative to the main file) the meshes are written to
+    extra: dict = field(default_factory=dict)
+
+
+class Backend:
+    """Base class (optional) for backends."""
+
+    name: ClassVar[str]
+    suffix: ClassVar[str]
+
+    def compile(self, model, options: CompileOptions | None = None) -> Artifact:  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def check(self, path: str | Path) -> str:
+        """Load the written main file in its engine (if installed); return a one-line report or raise."""
+        return "no check available"
+
+
+def _entry_points(kind: str) -> dict[str, metadata.EntryPoint]:
+    group = GROUPS[kind]
+    found: dict[str, metadata.EntryPoint] = {}
+    for ep in metadata.entry_points(group=group):
+        if ep.name in found and found[ep.name].value != ep.value:
+            raise UnknownPluginError(
+                f"two {kind}s named '{ep.name}': {found[ep.name].value} and {ep.value}; uninstall one")
+        found[ep.name] = ep
+    return found
+
+
+def available(kind: str) -> list[str]:
+    return sorted(_entry_points(kind))
+
+
+def describe(kind: str) -> list[tuple[str, str]]:
+    return [(n, ep.value) for n, ep in sorted(_entry_points(kind).items())]
+
+
+def load(kind: str, name: str):
+    """The plugin class registered under `name`; unknown names list what is available."""
+    eps = _entry_points(kind)
+    if name not in eps:
+        import difflib
+
+        close = difflib.get_close_matches(name, list(eps), n=1)
+        hint = f" Did you mean '{close[0]}'?" if close else ""
+        raise UnknownPluginError(f"Unknown {kind} '{name}'.{hint} Available: {', '.join(sorted(eps)) or '(none)'}")
+    return eps[name].load()
+
+
+def backend(name: str):
+    return load("backend", name)()
+
+
+def experiment(name: str):
+    return load("experiment", name)()

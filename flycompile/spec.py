@@ -1,0 +1,286 @@
+"""The spec language: pydantic v2 models of a declarative leg spec.
+
+This module owns the *shape* of a spec as a user writes it (YAML) and the
+per-field checks that need no context (types, vector lengths, positive values,
+ranges).  Cross-references (bodies, DoFs), the tree structure and unit
+consistency are checked in :mod:`flycompile.validate`, and the numbers are
+converted to the internal unit system in :mod:`flycompile.lower`.
+
+Numbers that carry physiology or anatomy may be written plainly or as
+``{value: 1.2, provenance: measured, source: "..."}`` so that every number can
+say whether it was measured, estimated or fitted, and where it came from.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Annotated, Literal, Optional, Union
+
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    field_validator,
+    model_validator,
+)
+
+SPEC_FORMAT = 1
+
+ProvenanceKind = Literal["measured", "estimated", "fitted", "derived", "literature"]
+
+
+class StrictModel(BaseModel):
+    """Base for every spec node: unknown keys are errors, values are frozen."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+def _finite(v: float) -> float:
+    if not math.isfinite(v):
+        raise ValueError(f"must be a finite number, got {v}")
+    return v
+
+
+FiniteFloat = Annotated[float, Field(allow_inf_nan=True)]
+
+
+class Provenance(StrictModel):
+    """Where a number (or a whole element) comes from."""
+
+    kind: ProvenanceKind = Field(description="measured | estimated | fitted | derived | literature")
+    source: str = Field(default="", description="citation, file or procedure the value comes from")
+
+
+class Quantity(StrictModel):
+    """A number with its provenance."""
+
+    value: float
+    provenance: ProvenanceKind = Field(description="measured | estimated | fitted | derived | literature")
+    source: str = ""
+
+
+Number = Union[float, Quantity]
+
+
+def value_of(x: Optional[Number]) -> Optional[float]:
+    """The plain float of a Number (None stays None)."""
+    if x is None:
+        return None
+    return x.value if isinstance(x, Quantity) else float(x)
+
+
+Vec3 = tuple[float, float, float]
+
+
+def _check_vec_finite(v):
+    for c in v:
+        _finite(c)
+    return v
+
+
+class Units(StrictModel):
+    """The unit system every number of the spec is written in."""
+
+    length: Literal["m", "cm", "mm", "um"] = Field(description="unit of lengths and positions")
+    mass: Literal["kg", "g", "mg", "ug"] = Field(description="unit of masses")
+    time: Literal["s", "ms"] = Field(default="s", description="unit of time")
+    angle: Literal["rad", "deg"] = Field(default="rad", description="unit of joint angles and frame rotations")
+    force: Optional[Literal["N", "mN", "uN", "nN"]] = Field(
+        default=None,
+        description="unit of forces; must equal mass*length/time^2 if given (e.g. uN for g, mm, s)",
+    )
+
+
+class Frame(StrictModel):
+    """A pose relative to a body: translation, then body-fixed X-Y-Z Euler rotation (OpenSim's convention)."""
+
+    translation: Vec3 = (0.0, 0.0, 0.0)
+    rotation_xyz: Vec3 = Field(default=(0.0, 0.0, 0.0), description="body-fixed X-Y-Z Euler angles (angle unit)")
+
+    _fin_t = field_validator("translation", "rotation_xyz")(_check_vec_finite)
+
+
+class Mesh(StrictModel):
+    """A visual mesh attached to a body (no collisions, as in the paper)."""
+
+    file: str = Field(description="mesh file, relative to the spec file")
+    scale: Vec3 = (1.0, 1.0, 1.0)
+
+
+class Body(StrictModel):
+    """A rigid segment. Placed by the joint whose child it is, or welded to its parent at `frame`."""
+
+    name: str
+    parent: str = Field(description="parent body name, or 'ground'")
+    mass: Number = Field(description="mass (mass unit)")
+    com: Vec3 = Field(default=(0.0, 0.0, 0.0), description="centre of mass in the body frame (length unit)")
+    inertia: tuple[float, float, float, float, float, float] = Field(
+        description="[Ixx, Iyy, Izz, Ixy, Ixz, Iyz] about the centre of mass (mass*length^2)"
+    )
+    frame: Optional[Frame] = Field(
+        default=None, description="pose in the parent for a welded body (bodies with a joint are placed by it)"
+    )
+    meshes: list[Mesh] = Field(default_factory=list)
+    provenance: Optional[Provenance] = None
+
+    _fin_c = field_validator("com", "inertia")(_check_vec_finite)
+
+
+class Dof(StrictModel):
+    """One rotational degree of freedom of a joint, applied in declared order."""
+
+    name: str
+    axis: Vec3 = Field(description="rotation axis in the joint frame (normalised on lowering)")
+    range: tuple[float, float] = Field(description="[min, max] (angle unit)")
+    default: float = Field(description="default angle (angle unit)")
+    positive: str = Field(default="", description="name of the positive direction, e.g. 'flexion'")
+    stiffness: Number = Field(default=0.0, description="passive stiffness (force*length per angle unit)")
+    spring_ref: Optional[float] = Field(default=None, description="spring reference angle (default: `default`)")
+    damping: Number = Field(default=0.0, description="passive damping (force*length*time per angle unit)")
+    armature: Number = Field(default=0.0, description="rotor inertia added to the DoF (mass*length^2)")
+    clamped: bool = Field(default=True, description="whether the range is enforced as a limit")
+
+    _fin = field_validator("axis", "range")(_check_vec_finite)
+
+    @field_validator("default")
+    @classmethod
+    def _fin_default(cls, v):
+        return _finite(v)
+
+    @model_validator(mode="after")
+    def _range_and_default(self):
+        lo, hi = self.range
+        if not lo < hi:
+            raise ValueError(f"range min must be < max, got [{lo}, {hi}]")
+        if not lo <= self.default <= hi:
+            raise ValueError(f"default {self.default} is outside range [{lo}, {hi}]")
+        if all(c == 0 for c in self.axis):
+            raise ValueError("axis must be non-zero")
+        for f in ("stiffness", "damping", "armature"):
+            v = value_of(getattr(self, f))
+            if not math.isfinite(v) or v < 0:
+                raise ValueError(f"{f} must be finite and >= 0, got {v}")
+        return self
+
+
+class Joint(StrictModel):
+    """A joint between a parent and a child body with ordered rotational DoFs (OpenSim CustomJoint)."""
+
+    name: str
+    parent: str
+    child: str
+    parent_frame: Frame = Field(default_factory=Frame, description="joint frame in the parent body")
+    child_frame: Frame = Field(default_factory=Frame, description="joint frame in the child body")
+    dofs: list[Dof] = Field(min_length=1, max_length=3)
+
+
+class PathPoint(StrictModel):
+    """A muscle path point fixed on a body."""
+
+    name: str = ""
+    body: str
+    pos: Vec3 = Field(description="location in the body frame (length unit)")
+
+    _fin = field_validator("pos")(_check_vec_finite)
+
+
+class Action(StrictModel):
+    """A declared action of a muscle: which DoF it is known to drive, in which direction, and the source."""
+
+    dof: str
+    direction: Literal["positive", "negative"]
+    role: str = Field(default="", description="anatomical name of the action, e.g. 'flexion'")
+    source: str = ""
+
+
+_POSITIVE = (
+    "optimal_fiber_length",
+    "max_contraction_velocity",
+    "activation_time_constant",
+    "deactivation_time_constant",
+)
+
+
+class Muscle(StrictModel):
+    """A Hill-type muscle-tendon unit (Millard et al. 2013, rigid tendon by default)."""
+
+    name: str
+    group: str = Field(default="", description="functional group, e.g. 'ThC'")
+    path: list[PathPoint] = Field(description="ordered path points, origin first")
+    max_isometric_force: Optional[Number] = Field(default=None, description="(force unit); or give pcsa and specific_tension")
+    pcsa: Optional[Number] = Field(default=None, description="physiological cross-sectional area (length^2)")
+    specific_tension: Optional[Number] = Field(default=None, description="(force unit per length^2)")
+    optimal_fiber_length: Number = Field(description="(length unit)")
+    tendon_slack_length: Number = Field(description="(length unit)")
+    max_contraction_velocity: Number = Field(default=10.0, description="in optimal fibre lengths per second")
+    pennation_angle: Number = Field(default=0.0, description="pennation at optimal fibre length (angle unit)")
+    activation_time_constant: Number = Field(default=0.01, description="(time unit)")
+    deactivation_time_constant: Number = Field(default=0.04, description="(time unit)")
+    minimum_activation: float = Field(default=0.01, ge=0.0, lt=1.0)
+    fiber_damping: Number = Field(default=0.1, description="normalised fibre damping (Millard 2013)")
+    ignore_tendon_compliance: bool = True
+    actions: list[Action] = Field(default_factory=list)
+    provenance: Optional[Provenance] = None
+
+    @model_validator(mode="after")
+    def _physiology(self):
+        for f in _POSITIVE + ("tendon_slack_length",):
+            v = value_of(getattr(self, f))
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"{f} must be a finite number > 0, got {v}")
+        for f in ("pennation_angle", "fiber_damping"):
+            v = value_of(getattr(self, f))
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"{f} must be a finite number >= 0, got {v}")
+        direct = self.max_isometric_force is not None
+        derived = self.pcsa is not None or self.specific_tension is not None
+        if direct and derived:
+            raise ValueError("give max_isometric_force or pcsa and specific_tension, not both")
+        if not direct and not (self.pcsa is not None and self.specific_tension is not None):
+            raise ValueError("max_isometric_force is required (or both pcsa and specific_tension)")
+        for f in ("max_isometric_force", "pcsa", "specific_tension"):
+            v = value_of(getattr(self, f))
+            if v is not None and not (math.isfinite(v) and v > 0):
+                raise ValueError(f"{f} must be a finite number > 0, got {v}")
+        return self
+
+    def max_isometric_force_value(self) -> float:
+        if self.max_isometric_force is not None:
+            return value_of(self.max_isometric_force)
+        return value_of(self.pcsa) * value_of(self.specific_tension)
+
+
+class Landmark(StrictModel):
+    """A named point on a body (e.g. a 3D keypoint for inverse kinematics)."""
+
+    name: str
+    body: str
+    pos: Vec3 = (0.0, 0.0, 0.0)
+    provenance: Optional[Provenance] = None
+
+
+class Mirror(StrictModel):
+    """Make the contralateral leg: reflect every position through a plane of the ground frame and rename."""
+
+    plane: Literal["xy", "yz", "xz"] = Field(description="reflection plane (coordinates of the spec's frames)")
+    rename: list[tuple[str, str]] = Field(default_factory=list, description="[from, to] substring replacements on names and mesh files")
+
+
+class Spec(StrictModel):
+    """A whole leg (or animal) spec."""
+
+    flycompile: Literal[1] = Field(default=SPEC_FORMAT, description="spec format version")
+    name: str
+    description: str = ""
+    units: Units
+    gravity: Vec3 = Field(default=(0.0, 0.0, 0.0), description="gravity in ground (length/time^2)")
+    extends: Optional[str] = Field(default=None, description="path of a spec this one overrides (merged by name)")
+    mirror: Optional[Mirror] = None
+    bodies: list[Body] = Field(min_length=1)
+    joints: list[Joint] = Field(default_factory=list)
+    muscles: list[Muscle] = Field(default_factory=list)
+    landmarks: list[Landmark] = Field(default_factory=list)
+    provenance: Optional[Provenance] = None
+    credits: str = ""
+
+    _fin = field_validator("gravity")(_check_vec_finite)
