@@ -38,7 +38,8 @@ class Problem:
 
     def __str__(self) -> str:
         where = f"{self.location}: " if self.location else ""
-        return f"{where}{format_path(self.path)}: {self.message}"
+        field = f"{format_path(self.path)}: " if self.path else ""
+        return f"{where}{field}{self.message}"
 
 
 class FlycompileError(Exception):
@@ -62,6 +63,10 @@ class UnknownPluginError(FlycompileError):
     pass
 
 
+def _plural(what: str) -> str:
+    return what[:-1] + "ies" if what.endswith("y") else what + "s"
+
+
 def suggest(name: str, choices: Iterable[str], what: str) -> str:
     """"unknown body 'X'. Did you mean 'Y'? Valid bodies: A, B" (choices listed in given order)."""
     choices = list(choices)
@@ -70,4 +75,4 @@ def suggest(name: str, choices: Iterable[str], what: str) -> str:
     if close:
         msg += f" Did you mean '{close[0]}'?"
     shown = ", ".join(choices) if choices else "(none)"
-    return msg + f" Valid {what}s: {shown}"
+    return msg + f" Valid {_plural(what)}: {shown}"

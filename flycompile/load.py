@@ -189,7 +189,7 @@ def _describe(err: dict, path: tuple, data) -> str:
     if msg.startswith("Value error, "):
         msg = msg[len("Value error, "):]
     got = err.get("input")
-    if typ not in ("model_type",) and not isinstance(got, (dict, list)):
+    if typ not in ("model_type",) and not isinstance(got, (dict, list)) and "got" not in msg:
         msg += f" (got {got!r})"
     return msg
 

@@ -17,6 +17,7 @@ import math
 from typing import Annotated, Literal, Optional, Union
 
 from pydantic import (
+    AfterValidator,
     BaseModel,
     ConfigDict,
     Field,
@@ -60,6 +61,24 @@ class Quantity(StrictModel):
 
 
 Number = Union[float, Quantity]
+
+
+def _positive(x):
+    v = x.value if isinstance(x, Quantity) else x
+    if not (math.isfinite(v) and v > 0):
+        raise ValueError(f"must be a finite number > 0, got {v}")
+    return x
+
+
+def _nonnegative(x):
+    v = x.value if isinstance(x, Quantity) else x
+    if not (math.isfinite(v) and v >= 0):
+        raise ValueError(f"must be a finite number >= 0, got {v}")
+    return x
+
+
+PositiveNumber = Annotated[Number, AfterValidator(_positive)]
+NonNegativeNumber = Annotated[Number, AfterValidator(_nonnegative)]
 
 
 def value_of(x: Optional[Number]) -> Optional[float]:
@@ -112,7 +131,7 @@ class Body(StrictModel):
 
     name: str
     parent: str = Field(description="parent body name, or 'ground'")
-    mass: Number = Field(description="mass (mass unit)")
+    mass: PositiveNumber = Field(description="mass (mass unit)")
     com: Vec3 = Field(default=(0.0, 0.0, 0.0), description="centre of mass in the body frame (length unit)")
     inertia: tuple[float, float, float, float, float, float] = Field(
         description="[Ixx, Iyy, Izz, Ixy, Ixz, Iyz] about the centre of mass (mass*length^2)"
@@ -134,33 +153,36 @@ class Dof(StrictModel):
     range: tuple[float, float] = Field(description="[min, max] (angle unit)")
     default: float = Field(description="default angle (angle unit)")
     positive: str = Field(default="", description="name of the positive direction, e.g. 'flexion'")
-    stiffness: Number = Field(default=0.0, description="passive stiffness (force*length per angle unit)")
+    stiffness: NonNegativeNumber = Field(default=0.0, description="passive stiffness (force*length per angle unit)")
     spring_ref: Optional[float] = Field(default=None, description="spring reference angle (default: `default`)")
-    damping: Number = Field(default=0.0, description="passive damping (force*length*time per angle unit)")
-    armature: Number = Field(default=0.0, description="rotor inertia added to the DoF (mass*length^2)")
+    damping: NonNegativeNumber = Field(default=0.0, description="passive damping (force*length*time per angle unit)")
+    armature: NonNegativeNumber = Field(default=0.0, description="rotor inertia added to the DoF (mass*length^2)")
     clamped: bool = Field(default=True, description="whether the range is enforced as a limit")
 
-    _fin = field_validator("axis", "range")(_check_vec_finite)
+    @field_validator("axis")
+    @classmethod
+    def _axis(cls, v):
+        _check_vec_finite(v)
+        if all(c == 0 for c in v):
+            raise ValueError("axis must be non-zero")
+        return v
+
+    @field_validator("range")
+    @classmethod
+    def _range(cls, v):
+        _check_vec_finite(v)
+        if not v[0] < v[1]:
+            raise ValueError(f"range min must be < max, got [{v[0]}, {v[1]}]")
+        return v
 
     @field_validator("default")
     @classmethod
-    def _fin_default(cls, v):
-        return _finite(v)
-
-    @model_validator(mode="after")
-    def _range_and_default(self):
-        lo, hi = self.range
-        if not lo < hi:
-            raise ValueError(f"range min must be < max, got [{lo}, {hi}]")
-        if not lo <= self.default <= hi:
-            raise ValueError(f"default {self.default} is outside range [{lo}, {hi}]")
-        if all(c == 0 for c in self.axis):
-            raise ValueError("axis must be non-zero")
-        for f in ("stiffness", "damping", "armature"):
-            v = value_of(getattr(self, f))
-            if not math.isfinite(v) or v < 0:
-                raise ValueError(f"{f} must be finite and >= 0, got {v}")
-        return self
+    def _default(cls, v, info):
+        _finite(v)
+        rng = info.data.get("range")
+        if rng is not None and not rng[0] <= v <= rng[1]:
+            raise ValueError(f"default {v} is outside range [{rng[0]}, {rng[1]}]")
+        return v
 
 
 class Joint(StrictModel):
@@ -193,55 +215,35 @@ class Action(StrictModel):
     source: str = ""
 
 
-_POSITIVE = (
-    "optimal_fiber_length",
-    "max_contraction_velocity",
-    "activation_time_constant",
-    "deactivation_time_constant",
-)
-
-
 class Muscle(StrictModel):
     """A Hill-type muscle-tendon unit (Millard et al. 2013, rigid tendon by default)."""
 
     name: str
     group: str = Field(default="", description="functional group, e.g. 'ThC'")
     path: list[PathPoint] = Field(description="ordered path points, origin first")
-    max_isometric_force: Optional[Number] = Field(default=None, description="(force unit); or give pcsa and specific_tension")
-    pcsa: Optional[Number] = Field(default=None, description="physiological cross-sectional area (length^2)")
-    specific_tension: Optional[Number] = Field(default=None, description="(force unit per length^2)")
-    optimal_fiber_length: Number = Field(description="(length unit)")
-    tendon_slack_length: Number = Field(description="(length unit)")
-    max_contraction_velocity: Number = Field(default=10.0, description="in optimal fibre lengths per second")
-    pennation_angle: Number = Field(default=0.0, description="pennation at optimal fibre length (angle unit)")
-    activation_time_constant: Number = Field(default=0.01, description="(time unit)")
-    deactivation_time_constant: Number = Field(default=0.04, description="(time unit)")
+    max_isometric_force: Optional[PositiveNumber] = Field(default=None, description="(force unit); or give pcsa and specific_tension")
+    pcsa: Optional[PositiveNumber] = Field(default=None, description="physiological cross-sectional area (length^2)")
+    specific_tension: Optional[PositiveNumber] = Field(default=None, description="(force unit per length^2)")
+    optimal_fiber_length: PositiveNumber = Field(description="(length unit)")
+    tendon_slack_length: PositiveNumber = Field(description="(length unit)")
+    max_contraction_velocity: PositiveNumber = Field(default=10.0, description="in optimal fibre lengths per second")
+    pennation_angle: NonNegativeNumber = Field(default=0.0, description="pennation at optimal fibre length (angle unit)")
+    activation_time_constant: PositiveNumber = Field(default=0.01, description="(time unit)")
+    deactivation_time_constant: PositiveNumber = Field(default=0.04, description="(time unit)")
     minimum_activation: float = Field(default=0.01, ge=0.0, lt=1.0)
-    fiber_damping: Number = Field(default=0.1, description="normalised fibre damping (Millard 2013)")
+    fiber_damping: NonNegativeNumber = Field(default=0.1, description="normalised fibre damping (Millard 2013)")
     ignore_tendon_compliance: bool = True
     actions: list[Action] = Field(default_factory=list)
     provenance: Optional[Provenance] = None
 
     @model_validator(mode="after")
-    def _physiology(self):
-        for f in _POSITIVE + ("tendon_slack_length",):
-            v = value_of(getattr(self, f))
-            if not (math.isfinite(v) and v > 0):
-                raise ValueError(f"{f} must be a finite number > 0, got {v}")
-        for f in ("pennation_angle", "fiber_damping"):
-            v = value_of(getattr(self, f))
-            if not (math.isfinite(v) and v >= 0):
-                raise ValueError(f"{f} must be a finite number >= 0, got {v}")
+    def _force_given_once(self):
         direct = self.max_isometric_force is not None
         derived = self.pcsa is not None or self.specific_tension is not None
         if direct and derived:
             raise ValueError("give max_isometric_force or pcsa and specific_tension, not both")
         if not direct and not (self.pcsa is not None and self.specific_tension is not None):
             raise ValueError("max_isometric_force is required (or both pcsa and specific_tension)")
-        for f in ("max_isometric_force", "pcsa", "specific_tension"):
-            v = value_of(getattr(self, f))
-            if v is not None and not (math.isfinite(v) and v > 0):
-                raise ValueError(f"{f} must be a finite number > 0, got {v}")
         return self
 
     def max_isometric_force_value(self) -> float:

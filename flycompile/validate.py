@@ -46,6 +46,7 @@ def semantic_problems(spec: Spec) -> list[tuple[tuple, str]]:
 
     bodies = {b.name: b for b in spec.bodies}
     body_names = list(bodies)
+    n_before_tree = len(out)
     for i, b in enumerate(spec.bodies):
         if b.name == GROUND:
             out.append((("bodies", i, "name"), "'ground' is reserved for the world frame"))
@@ -54,17 +55,20 @@ def semantic_problems(spec: Spec) -> list[tuple[tuple, str]]:
         if b.parent == b.name:
             out.append((("bodies", i, "parent"), f"body '{b.name}' cannot be its own parent"))
 
-    # cycles in the parent chain
+    # cycles in the parent chain: report each cycle once, at its first body
+    in_cycle: set[str] = set()
     for i, b in enumerate(spec.bodies):
         seen = [b.name]
         cur = b.parent
-        while cur in bodies and cur != GROUND:
+        while cur in bodies and cur != GROUND and cur not in in_cycle:
             if cur in seen:
                 if cur == b.name:
+                    in_cycle.update(seen)
                     out.append((("bodies", i, "parent"), "cycle in the body tree: " + " -> ".join(seen + [cur])))
                 break
             seen.append(cur)
             cur = bodies[cur].parent
+    tree_ok = len(out) == n_before_tree
 
     joint_of: dict[str, int] = {}
     for ji, j in enumerate(spec.joints):
@@ -106,7 +110,7 @@ def semantic_problems(spec: Spec) -> list[tuple[tuple, str]]:
         if len(m.path) < 2:
             out.append((("muscles", mi, "path"), f"a muscle path needs at least 2 points, got {len(m.path)}"))
             ok = False
-        if ok:
+        if ok and tree_ok:
             on = [p.body for p in m.path]
             if len(set(on)) == 1:
                 out.append((("muscles", mi, "path"), f"all path points are on body '{on[0]}': the muscle spans no joint"))

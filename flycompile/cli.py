@@ -1,0 +1,226 @@
+"""The `flycompile` command line.
+
+    flycompile [SPEC.yaml] --target mjcf|osim|all [-o OUTDIR]   compile (default spec: the bundled foreleg)
+    flycompile validate [SPEC.yaml]
+    flycompile schema [--check] [-o DIR]
+    flycompile list
+    flycompile import-osim MODEL.osim -o SPEC.yaml [--keep REGEX] [--units mm,g,s]
+    flycompile run EXPERIMENT [SPEC.yaml] [-o OUTDIR] [--seed N] [--set key=value ...]
+
+Exit codes: 0 success, 1 invalid input (spec, data, model), 2 usage error, 3 internal error.
+Errors are printed as one readable block, never as a traceback (set FLYCOMPILE_DEBUG=1 to see one).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+from .errors import FlycompileError
+
+SUBCOMMANDS = ("compile", "validate", "schema", "list", "import-osim", "run", "check")
+
+
+def _spec_path(arg: str | None) -> Path:
+    from .paths import default_spec
+
+    return Path(arg) if arg else default_spec()
+
+
+def _targets(target: str) -> list[str]:
+    from . import plugins
+
+    names = plugins.available("backend")
+    if target == "all":
+        return names
+    return [target]
+
+
+def cmd_compile(args) -> int:
+    from . import compile_model, load_model
+    from .plugins import CompileOptions
+
+    spec = _spec_path(args.spec)
+    t0 = time.perf_counter()
+    model = load_model(spec)
+    outdir = Path(args.output or Path("out") / model.name)
+    opts = CompileOptions(timestep=args.timestep)
+    for target in _targets(args.target):
+        art = compile_model(model, target, opts)
+        paths = art.write(outdir)
+        print(f"{target}: wrote {paths[0]} ({len(paths) - 1} mesh file{'s' if len(paths) != 2 else ''})")
+    print(f"compiled {spec} in {time.perf_counter() - t0:.3f} s "
+          f"({len(model.bodies)} bodies, {len(model.dofs)} DoFs, {len(model.muscles)} muscles)")
+    return 0
+
+
+def cmd_validate(args) -> int:
+    from . import load_model
+
+    spec = _spec_path(args.spec)
+    model = load_model(spec)
+    print(f"{spec}: valid ({len(model.bodies)} bodies, {len(model.dofs)} DoFs: {', '.join(model.dof_names)}; "
+          f"{len(model.muscles)} muscles)")
+    return 0
+
+
+def cmd_schema(args) -> int:
+    from .schema import check_schemas, write_schemas
+
+    outdir = Path(args.output) if args.output else None
+    if args.check:
+        stale = check_schemas(outdir)
+        if stale:
+            print("stale schema file(s): " + ", ".join(str(p) for p in stale) + "; run `flycompile schema`", file=sys.stderr)
+            return 1
+        print("schemas are current")
+        return 0
+    for p in write_schemas(outdir):
+        print(f"wrote {p}")
+    return 0
+
+
+def cmd_list(args) -> int:
+    from . import plugins
+
+    for kind in ("backend", "experiment"):
+        rows = plugins.describe(kind)
+        print(f"{kind}s:")
+        if not rows:
+            print("  (none installed)")
+        for name, value in rows:
+            print(f"  {name:12s} {value}")
+    return 0
+
+
+def cmd_import_osim(args) -> int:
+    from .importers.osim import import_osim_to_file
+
+    units = None
+    if args.units:
+        parts = args.units.split(",")
+        if len(parts) != 3:
+            raise FlycompileError(f"--units wants LENGTH,MASS,TIME (e.g. mm,g,s), got '{args.units}'")
+        units = tuple(parts)
+    warnings = import_osim_to_file(args.model, args.output, keep=args.keep, units=units)
+    for w in warnings:
+        print(f"warning: {w}", file=sys.stderr)
+    print(f"wrote {args.output}")
+    return 0
+
+
+def cmd_check(args) -> int:
+    from . import plugins
+
+    path = Path(args.file)
+    if not path.is_file():
+        raise FlycompileError(f"no such file: {path}")
+    for name in plugins.available("backend"):
+        be = plugins.backend(name)
+        if path.suffix == be.suffix:
+            print(be.check(path))
+            return 0
+    raise FlycompileError(f"no backend writes '{path.suffix}' files")
+
+
+def _parse_set(items: list[str]) -> dict:
+    out = {}
+    for it in items or []:
+        if "=" not in it:
+            raise FlycompileError(f"--set wants key=value, got '{it}'")
+        k, v = it.split("=", 1)
+        try:
+            out[k] = json.loads(v)
+        except json.JSONDecodeError:
+            out[k] = v
+    return out
+
+
+def cmd_run(args) -> int:
+    from . import load_model, plugins
+
+    exp = plugins.experiment(args.experiment)
+    model = load_model(_spec_path(args.spec))
+    outdir = Path(args.output or Path("results") / f"{args.experiment}-{model.name}")
+    result = exp.run(model, config=_parse_set(args.set), seed=args.seed, outdir=outdir)
+    print(getattr(result, "summary_text", None) or f"{args.experiment}: results in {outdir}")
+    return 0
+
+
+def _parser(sub: str | None) -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="flycompile" + (f" {sub}" if sub and sub != "compile" else ""),
+                                description=__doc__.split("\n\n")[0])
+    if sub in (None, "compile"):
+        p.add_argument("spec", nargs="?", help="spec YAML (default: the bundled Drosophila foreleg)")
+        p.add_argument("--target", "-t", required=True, choices=None, metavar="mjcf|osim|all")
+        p.add_argument("-o", "--output", help="output folder (default: out/<model name>)")
+        p.add_argument("--timestep", type=float, default=1e-4, help="simulation timestep in s (MJCF), default 1e-4")
+        p.set_defaults(func=cmd_compile)
+    elif sub == "validate":
+        p.add_argument("spec", nargs="?")
+        p.set_defaults(func=cmd_validate)
+    elif sub == "schema":
+        p.add_argument("--check", action="store_true", help="exit 1 if the committed schema is stale")
+        p.add_argument("-o", "--output", help="folder (default: the project's schemas/)")
+        p.set_defaults(func=cmd_schema)
+    elif sub == "list":
+        p.set_defaults(func=cmd_list)
+    elif sub == "import-osim":
+        p.add_argument("model", help="OpenSim .osim file")
+        p.add_argument("-o", "--output", required=True, help="spec YAML to write")
+        p.add_argument("--keep", help="regex of bodies to keep (plus their ancestors)")
+        p.add_argument("--units", help="LENGTH,MASS,TIME the file's numbers are in (e.g. mm,g,s); default: read from the file")
+        p.set_defaults(func=cmd_import_osim)
+    elif sub == "check":
+        p.add_argument("file", help="a compiled model file (.xml or .osim)")
+        p.set_defaults(func=cmd_check)
+    elif sub == "run":
+        p.add_argument("experiment")
+        p.add_argument("spec", nargs="?")
+        p.add_argument("-o", "--output")
+        p.add_argument("--seed", type=int, default=0)
+        p.add_argument("--set", action="append", metavar="KEY=VALUE", help="experiment config value (JSON or string)")
+        p.set_defaults(func=cmd_run)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] in ("-h", "--help"):
+        print(__doc__)
+        return 0
+    sub = argv[0] if argv and argv[0] in SUBCOMMANDS else None
+    parser = _parser(sub)
+    args = parser.parse_args(argv[1:] if sub else argv)  # exits 2 on usage errors
+    if sub in (None, "compile"):
+        from . import plugins
+
+        valid = plugins.available("backend") + ["all"]
+        if args.target not in valid:
+            import difflib
+
+            close = difflib.get_close_matches(args.target, valid, n=1)
+            hint = f" Did you mean '{close[0]}'?" if close else ""
+            parser.error(f"unknown target '{args.target}'.{hint} Available: {', '.join(valid)}")
+    try:
+        return args.func(args)
+    except FlycompileError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+    except Exception as e:  # noqa: BLE001 - the last line of defence: no bare tracebacks for users
+        if os.environ.get("FLYCOMPILE_DEBUG"):
+            raise
+        print(f"internal error: {type(e).__name__}: {e}\n(this is a bug in flycompile; set FLYCOMPILE_DEBUG=1 for a traceback)",
+              file=sys.stderr)
+        return 3
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,34 @@
+"""JSON Schema of the spec language, generated from the pydantic models (`flycompile schema`; a test keeps it current)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from .io import atomic_write_text
+from .paths import SCHEMAS
+from .spec import Spec
+
+
+def schemas() -> dict[str, str]:
+    """File name -> JSON text (deterministic: sorted keys, fixed indent)."""
+    s = Spec.model_json_schema()
+    s["$schema"] = "https://json-schema.org/draft/2020-12/schema"
+    s["title"] = "flycompile spec"
+    return {"spec.schema.json": json.dumps(s, indent=2, sort_keys=True) + "\n"}
+
+
+def write_schemas(outdir: Path | None = None) -> list[Path]:
+    outdir = Path(outdir or SCHEMAS)
+    return [atomic_write_text(outdir / name, text) for name, text in schemas().items()]
+
+
+def check_schemas(outdir: Path | None = None) -> list[Path]:
+    """The schema files that are missing or differ from the current spec language."""
+    outdir = Path(outdir or SCHEMAS)
+    stale = []
+    for name, text in schemas().items():
+        p = outdir / name
+        if not p.is_file() or p.read_text(encoding="utf-8") != text:
+            stale.append(p)
+    return stale
