@@ -64,7 +64,8 @@ class UnknownPluginError(FlycompileError):
 
 
 def _plural(what: str) -> str:
-    return what[:-1] + "ies" if what.endswith("y") else what + "s"
+    # body -> bodies, key -> keys
+    return what[:-1] + "ies" if what.endswith("y") and what[-2:-1] not in "aeiou" else what + "s"
 
 
 def suggest(name: str, choices: Iterable[str], what: str) -> str:
