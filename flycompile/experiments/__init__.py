@@ -1,0 +1,1 @@
+"""Experiment plugins: one module per experiment, registered under the `flycompile.experiments` entry point."""

@@ -1,0 +1,90 @@
+"""The experiment interface: public `run` does bookkeeping (config check, seeding, timing, provenance), `_run` the work.
+
+Pattern from pymoo's Algorithm: a subclass defines ``name``, a pydantic ``Config``
+and ``_run(model, config, rng, outdir) -> dict`` (summary numbers); ``run``
+validates the config (errors name the key and the valid keys), makes the output
+folder, seeds a ``numpy.random.Generator``, times the work and writes
+``summary.json`` atomically with the provenance of the run.
+"""
+
+from __future__ import annotations
+
+import json
+import platform
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import ClassVar
+
+import numpy as np
+import pydantic
+from pydantic import BaseModel, ConfigDict
+
+from ..errors import FlycompileError
+from ..io import atomic_write_text
+
+
+class ExperimentConfig(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+@dataclass
+class Result:
+    name: str
+    outdir: Path
+    summary: dict
+    seconds: float
+    files: list[Path] = field(default_factory=list)
+
+    @property
+    def summary_text(self) -> str:
+        return f"{self.name}: done in {self.seconds:.2f} s; results in {self.outdir}"
+
+
+class Experiment:
+    name: ClassVar[str]
+    Config: ClassVar[type[ExperimentConfig]] = ExperimentConfig
+    needs: ClassVar[tuple[str, ...]] = ("mjcf",)
+
+    def config(self, values: dict | ExperimentConfig | None) -> ExperimentConfig:
+        if isinstance(values, ExperimentConfig):
+            return values
+        try:
+            return self.Config.model_validate(values or {})
+        except pydantic.ValidationError as e:
+            lines = []
+            for err in e.errors():
+                key = ".".join(str(x) for x in err["loc"])
+                if err["type"] == "extra_forbidden":
+                    lines.append(f"unknown setting '{key}'. Valid settings: {', '.join(self.Config.model_fields)}")
+                else:
+                    lines.append(f"setting '{key}': {err['msg']}")
+            raise FlycompileError(f"{self.name}: invalid configuration:\n  " + "\n  ".join(lines)) from None
+
+    def run(self, model, *, config=None, seed: int = 0, outdir: str | Path) -> Result:
+        cfg = self.config(config)
+        outdir = Path(outdir)
+        outdir.mkdir(parents=True, exist_ok=True)
+        rng = np.random.default_rng(seed)
+        t0 = time.perf_counter()
+        summary = self._run(model, cfg, rng, outdir)
+        dt = time.perf_counter() - t0
+        from .. import __version__
+
+        record = {
+            "experiment": self.name,
+            "model": model.name,
+            "spec": model.source,
+            "seed": seed,
+            "config": cfg.model_dump(mode="json"),
+            "seconds": round(dt, 6),
+            "flycompile": __version__,
+            "python": platform.python_version(),
+            "results": summary,
+        }
+        atomic_write_text(outdir / "summary.json", json.dumps(record, indent=2, sort_keys=False) + "\n")
+        files = sorted(p for p in outdir.rglob("*") if p.is_file())
+        return Result(name=self.name, outdir=outdir, summary=summary, seconds=dt, files=files)
+
+    def _run(self, model, config, rng: np.random.Generator, outdir: Path) -> dict:  # pragma: no cover
+        raise NotImplementedError
