@@ -8,9 +8,10 @@ muscle curves (J Biomech Eng 135(2):021005, Sec. 2.2 and Appendix):
   ``curviness`` parameter moves the inner control points along the tangent
   lines towards their intersection (Millard et al. 2013, Appendix, Fig. A1).
 * :class:`SegmentedQuinticBezier` chains such segments into a C1 curve
-  y(x), evaluated by inverting x(u) = x for the Bézier parameter u (safeguarded
-  Newton iteration) and then evaluating y(u); outside the curve's domain it
-  extrapolates linearly with the end slopes (Millard et al. 2013, Sec. 2.2).
+  y(x), evaluated by inverting x(u) = x for the Bézier parameter u (Newton
+  iteration from a tabulated initial guess) and then evaluating y(u); outside
+  the curve's domain it extrapolates linearly with the end slopes (Millard et
+  al. 2013, Sec. 2.2).
 
 Everything is numpy-only and vectorised over arbitrary input shapes.
 """
@@ -34,8 +35,9 @@ _BERNSTEIN_TO_POWER = np.array(
     dtype=float,
 )
 
-_TABLE_SAMPLES = 33  # samples of x(u) per segment used for the initial guess
-_NEWTON_ITERS = 5  # quadratic convergence from a 1/32 bracket: ~1e-16 after 4
+_TABLE_KNOTS = 1024  # uniform x intervals per segment in the initial-guess table
+_CHUNK = 16384  # points per vectorised pass
+_NEWTON_ITERS = 8  # upper bound; 1-2 iterations reach round-off from the table
 
 
 def scale_curviness(curviness: float) -> float:
@@ -60,11 +62,11 @@ def corner_control_points(
     if abs(dydx0 - dydx1) < np.sqrt(np.finfo(float).eps):
         raise ValueError("end slopes are (nearly) parallel: corner undefined")
     xc = (y1 - y0 - x1 * dydx1 + x0 * dydx0) / (dydx0 - dydx1)
-    yc = (xc - x1) * dydx1 + y1
     if not (min(x0, x1) <= xc <= max(x0, x1)):
         raise ValueError("corner lies outside the segment's x range")
-    xa, ya = x0 + c * (xc - x0), y0 + c * (yc - y0)
-    xb, yb = x1 + c * (xc - x1), y1 + c * (yc - y1)
+    # Inner points on each end's tangent line (so flat ends stay exactly flat).
+    xa, ya = x0 + c * (xc - x0), y0 + c * (xc - x0) * dydx0
+    xb, yb = x1 + c * (xc - x1), y1 + c * (xc - x1) * dydx1
     return np.array([[x0, xa, xa, xb, xb, x1], [y0, ya, ya, yb, yb, y1]], dtype=float)
 
 
@@ -82,8 +84,10 @@ class SegmentedQuinticBezier:
         pts = np.asarray(control_points, dtype=float)
         if pts.ndim != 3 or pts.shape[1:] != (2, 6):
             raise ValueError("control_points must have shape (n_segments, 2, 6)")
-        if np.any(np.diff(pts[:, 0, :], axis=1) < 0):
-            raise ValueError("x control points must be non-decreasing in each segment")
+        if np.any(np.diff(pts[:, 0, :], axis=1) < 0) or np.any(pts[:, 0, -1] <= pts[:, 0, 0]):
+            raise ValueError("x control points must increase within each segment")
+        if not np.allclose(pts[1:, :, 0], pts[:-1, :, -1], rtol=0.0, atol=1e-12):
+            raise ValueError("segments must join end to start")
         self.control_points = pts
         # Power-basis coefficients per segment: (n_seg, 6) for x(u) and y(u).
         self._cx = pts[:, 0, :] @ _BERNSTEIN_TO_POWER.T
@@ -94,12 +98,21 @@ class SegmentedQuinticBezier:
         # End slopes from the first/last control-point legs (Bézier tangents).
         self.dydx_left = _leg_slope(pts[0, :, 0], pts[0, :, 1])
         self.dydx_right = _leg_slope(pts[-1, :, 4], pts[-1, :, 5])
-        # Monotone table of x(u) over the whole chain for the initial bracket.
-        u = np.linspace(0.0, 1.0, _TABLE_SAMPLES)
-        xs = np.stack([_horner(self._cx[k], u) for k in range(len(pts))])
-        self._table_x = xs.ravel()
-        self._table_seg = np.repeat(np.arange(len(pts)), _TABLE_SAMPLES)
-        self._table_u = np.tile(u, len(pts))
+        # Coefficients laid out (6, n_seg) so gathers give contiguous arrays.
+        self._cxt = np.ascontiguousarray(self._cx.T)
+        self._cyt = np.ascontiguousarray(self._cy.T)
+        self._dcxt = np.ascontiguousarray((self._cx[:, 1:] * np.arange(1, 6)).T)
+        self._dcyt = np.ascontiguousarray((self._cy[:, 1:] * np.arange(1, 6)).T)
+        # Per-segment tables of u at x knots spaced uniformly over the
+        # segment: O(1) lookup of an accurate Newton initial guess.
+        n_seg = len(pts)
+        x_end = pts[:, 0, -1]
+        self._inv_dx = _TABLE_KNOTS / (x_end - self.x_start)
+        frac = np.linspace(0.0, 1.0, _TABLE_KNOTS + 1)
+        knot_x = self.x_start[:, None] + frac[None, :] * (x_end - self.x_start)[:, None]
+        knot_seg = np.repeat(np.arange(n_seg), _TABLE_KNOTS + 1)
+        self._knot_u = self._bisect_u(knot_x.ravel(), knot_seg)
+        self._x_tol = 256 * np.finfo(float).eps * max(1.0, abs(self.x_min), abs(self.x_max))
 
     @property
     def domain(self) -> tuple[float, float]:
@@ -107,68 +120,81 @@ class SegmentedQuinticBezier:
         return self.x_min, self.x_max
 
     def __call__(self, x) -> np.ndarray:
-        return self.evaluate(x)[0]
+        """y(x), vectorised over any shape."""
+        return self._evaluate(x, derivative=False)[0]
 
     def derivative(self, x) -> np.ndarray:
         """dy/dx at ``x`` (same shape as ``x``)."""
-        return self.evaluate(x)[1]
+        return self._evaluate(x, derivative=True)[1]
 
     def evaluate(self, x) -> tuple[np.ndarray, np.ndarray]:
         """Return (y, dy/dx) at ``x``, vectorised over any shape."""
+        return self._evaluate(x, derivative=True)
+
+    def _evaluate(self, x, derivative: bool):
         x = np.asarray(x, dtype=float)
         flat = x.ravel()
-        y = np.empty_like(flat)
-        dydx = np.empty_like(flat)
+        # Linear extrapolation outside the Bézier domain (Millard 2013, Sec. 2.2).
         left = flat < self.x_min
         right = flat > self.x_max
-        inside = ~(left | right)
-        # Linear extrapolation outside the Bézier domain (Millard 2013, Sec. 2.2).
-        y[left] = self.y_min_end + self.dydx_left * (flat[left] - self.x_min)
-        dydx[left] = self.dydx_left
-        y[right] = self.y_max_end + self.dydx_right * (flat[right] - self.x_max)
-        dydx[right] = self.dydx_right
-        if inside.any():
-            xi = flat[inside]
-            seg, u = self._solve_u(xi)
-            cx, cy = self._cx[seg], self._cy[seg]
-            y[inside] = _horner_rows(cy, u)
-            dxdu = _horner_rows_deriv(cx, u)
-            dydu = _horner_rows_deriv(cy, u)
-            with np.errstate(divide="ignore", invalid="ignore"):
-                d = dydu / dxdu
-            # Degenerate dx/du = 0 only at a coincident end control point.
-            dydx[inside] = np.where(np.isfinite(d), d, 0.0)
-        return y.reshape(x.shape), dydx.reshape(x.shape)
+        y = np.where(
+            left,
+            self.y_min_end + self.dydx_left * (flat - self.x_min),
+            self.y_max_end + self.dydx_right * (flat - self.x_max),
+        )
+        dydx = np.where(left, self.dydx_left, self.dydx_right) if derivative else None
+        inside = np.flatnonzero(~(left | right))
+        # Chunks keep the temporaries cache-resident (about 2x faster).
+        for start in range(0, inside.size, _CHUNK):
+            idx = inside[start : start + _CHUNK]
+            seg, u = self._solve_u(flat[idx])
+            y[idx] = _poly(self._cyt, seg, u)
+            if derivative:
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    d = _poly(self._dcyt, seg, u) / _poly(self._dcxt, seg, u)
+                # dx/du = 0 only at a degenerate (coincident) end control point.
+                dydx[idx] = np.where(np.isfinite(d), d, 0.0)
+        return y.reshape(x.shape), (dydx.reshape(x.shape) if derivative else None)
 
     def _solve_u(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Invert x(u) = x: bracket from the table, then safeguarded Newton."""
-        tx = self._table_x
-        hi_idx = np.clip(np.searchsorted(tx, x, side="right"), 1, len(tx) - 1)
-        lo_idx = hi_idx - 1
-        # The bracket must lie within one segment; at a segment junction the
-        # table repeats x, so move the lower end onto the upper's segment.
-        seg = self._table_seg[hi_idx]
-        same = self._table_seg[lo_idx] == seg
-        lo = np.where(same, self._table_u[lo_idx], 0.0)
-        hi = self._table_u[hi_idx]
-        cx = self._cx[seg]
-        x_lo = np.where(same, tx[lo_idx], self.x_start[seg])
-        x_hi = tx[hi_idx]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            u = lo + (hi - lo) * np.clip((x - x_lo) / (x_hi - x_lo), 0.0, 1.0)
-        u = np.where(np.isfinite(u), u, lo)
+        """Invert x(u) = x: table interpolation, then Newton on the quintic.
+
+        x(u) is strictly increasing in each segment (the corner construction
+        keeps the x control points ordered), so Newton from the tabulated
+        guess converges quadratically; u is kept inside [0, 1].
+        """
+        seg = self._segment_of(x)
+        t = (x - self.x_start[seg]) * self._inv_dx[seg]
+        i = np.clip(t.astype(np.intp), 0, _TABLE_KNOTS - 1)
+        t -= i
+        i += seg * (_TABLE_KNOTS + 1)
+        u0 = self._knot_u[i]
+        u = np.clip(u0 + t * (self._knot_u[i + 1] - u0), 0.0, 1.0)
+        cx = [self._cxt[k][seg] for k in range(6)]
+        dcx = [self._dcxt[k][seg] for k in range(5)]
         for _ in range(_NEWTON_ITERS):
-            f = _horner_rows(cx, u) - x
-            # Shrink the bracket (x(u) is non-decreasing within a segment).
-            pos = f > 0
-            hi = np.where(pos, u, hi)
-            lo = np.where(pos, lo, u)
-            df = _horner_rows_deriv(cx, u)
+            f = _horner_list(cx, u) - x
+            if np.max(np.abs(f)) <= self._x_tol:
+                break
             with np.errstate(divide="ignore", invalid="ignore"):
-                step = u - f / df
-            bad = ~np.isfinite(step) | (step < lo) | (step > hi)
-            u = np.where(bad, 0.5 * (lo + hi), step)
+                step = f / _horner_list(dcx, u)
+            u = np.clip(u - np.where(np.isfinite(step), step, 0.0), 0.0, 1.0)
         return seg, u
+
+    def _segment_of(self, x: np.ndarray) -> np.ndarray:
+        """Index of the segment containing each x (clipped to the chain)."""
+        return np.searchsorted(self.x_start[1:], x, side="right")
+
+    def _bisect_u(self, x: np.ndarray, seg: np.ndarray) -> np.ndarray:
+        """Robust (slow) inversion of x(u) = x by bisection, for the table."""
+        lo, hi = np.zeros_like(x), np.ones_like(x)
+        cx = [self._cxt[k][seg] for k in range(6)]
+        for _ in range(60):
+            mid = 0.5 * (lo + hi)
+            above = _horner_list(cx, mid) > x
+            hi = np.where(above, mid, hi)
+            lo = np.where(above, lo, mid)
+        return 0.5 * (lo + hi)
 
 
 def _leg_slope(p_a: np.ndarray, p_b: np.ndarray) -> float:
@@ -176,24 +202,16 @@ def _leg_slope(p_a: np.ndarray, p_b: np.ndarray) -> float:
     return float((p_b[1] - p_a[1]) / dx) if dx != 0 else 0.0
 
 
-def _horner(c: np.ndarray, u: np.ndarray) -> np.ndarray:
-    out = np.full_like(u, c[5])
-    for k in range(4, -1, -1):
-        out = out * u + c[k]
-    return out
-
-
-def _horner_rows(c: np.ndarray, u: np.ndarray) -> np.ndarray:
-    """Evaluate polynomial k with coefficients c[k] at u[k] (row-wise)."""
-    out = c[:, 5].copy()
-    for k in range(4, -1, -1):
+def _horner_list(c: list[np.ndarray], u: np.ndarray) -> np.ndarray:
+    """Horner with per-point coefficient arrays c[k] (lowest order first)."""
+    out = c[-1] * u
+    out += c[-2]
+    for ck in c[-3::-1]:
         out *= u
-        out += c[:, k]
+        out += ck
     return out
 
 
-def _horner_rows_deriv(c: np.ndarray, u: np.ndarray) -> np.ndarray:
-    out = 5.0 * c[:, 5]
-    for k in range(4, 0, -1):
-        out = out * u + k * c[:, k]
-    return out
+def _poly(coef_t: np.ndarray, seg: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """Evaluate the polynomial of segment ``seg`` (coefficients (order, n_seg))."""
+    return _horner_list([coef_t[k][seg] for k in range(coef_t.shape[0])], u)

@@ -1,0 +1,50 @@
+"""Reference Hill-type muscle core (numpy only).
+
+This package owns the OpenSim 4.6 ``Millard2012EquilibriumMuscle`` reproduction
+in rigid-tendon mode (Millard et al. 2013, J Biomech Eng 135(2):021005):
+quintic Bézier curve machinery (:mod:`.bezier`), the four normalised muscle
+curves (:mod:`.curves`) and the muscle mechanics plus activation dynamics
+(:mod:`.millard`).
+"""
+
+from .bezier import SegmentedQuinticBezier, corner_control_points, scale_curviness
+from .curves import (
+    ActiveForceLengthCurve,
+    FiberForceLengthCurve,
+    ForceVelocityCurve,
+    TendonForceLengthCurve,
+)
+from .millard import (
+    DEFAULT_CURVES,
+    MillardCurves,
+    MillardState,
+    MuscleParams,
+    activation_derivative,
+    activation_step,
+    force_coefficients,
+    integrate_activation,
+    minimum_fiber_length,
+    muscle_state,
+    tendon_force,
+)
+
+__all__ = [
+    "SegmentedQuinticBezier",
+    "corner_control_points",
+    "scale_curviness",
+    "ActiveForceLengthCurve",
+    "FiberForceLengthCurve",
+    "ForceVelocityCurve",
+    "TendonForceLengthCurve",
+    "DEFAULT_CURVES",
+    "MillardCurves",
+    "MillardState",
+    "MuscleParams",
+    "activation_derivative",
+    "activation_step",
+    "force_coefficients",
+    "integrate_activation",
+    "minimum_fiber_length",
+    "muscle_state",
+    "tendon_force",
+]
