@@ -1,0 +1,70 @@
+"""The MuJoCo MJCF backend: compiles a flycompile Model to ``<model>.xml`` plus its meshes, and checks it in MuJoCo.
+
+Written as a third-party plugin would be: it uses only flycompile's public API (Model,
+kinematics, errors, plugins) and registers through the ``flycompile.backends`` entry point
+(``mjcf = flycompile_mjcf:MjcfBackend``).  The document itself is produced by
+:mod:`flycompile_mjcf.writer`; muscle length ranges by :mod:`flycompile_mjcf.lengthrange`.
+
+Options read (``CompileOptions``): ``timestep`` (s, default 1e-4), ``mesh_dir`` (folder of the
+copied meshes, relative to the main file) and in ``extra``: ``balanceinertia`` (bool, default
+False: a body violating the inertia triangle inequality is an error), ``lengthrange_samples``
+(Sobol samples per muscle, default 4096), ``lengthrange_starts`` (local refinements per
+extreme, default 4), ``lengthrange_seed`` (default 0).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from flycompile.plugins import Artifact, Backend, CompileOptions
+
+from .lengthrange import LengthRange, length_ranges, muscle_length_range
+from .writer import native_muscle_params
+
+__all__ = ["MjcfBackend", "LengthRange", "length_ranges", "muscle_length_range", "native_muscle_params"]
+
+
+class MjcfBackend(Backend):
+    """Model → MJCF (MuJoCo), units mm, g, s."""
+
+    name = "mjcf"
+    suffix = ".xml"
+
+    def compile(self, model, options: CompileOptions | None = None) -> Artifact:
+        from .writer import build
+
+        options = options or CompileOptions()
+        extra = options.extra or {}
+        lr_kwargs = dict(samples=int(extra.get("lengthrange_samples", 4096)),
+                         starts=int(extra.get("lengthrange_starts", 4)),
+                         seed=int(extra.get("lengthrange_seed", 0)))
+        ranges = length_ranges(model, **lr_kwargs)
+        note = ("lengthrange: computed by flycompile (corners + scrambled Sobol({samples}) over the spanned "
+                "joint ranges, L-BFGS-B refinement of the {starts} best, widened by 1e-9 relative); "
+                "range: normalised fibre lengths at its ends (rigid tendon), so MuJoCo's L0 = optimal "
+                "fibre length").format(**lr_kwargs)
+        xml, meshes = build(model, timestep=float(options.timestep), mesh_dir=options.mesh_dir.strip("/"),
+                            lengthranges=ranges, balanceinertia=bool(extra.get("balanceinertia", False)),
+                            lengthrange_note=note)
+        main = f"{model.name}{self.suffix}"
+        return Artifact(files={main: xml, **meshes}, main=main)
+
+    def check(self, path) -> str:
+        """Load the written MJCF in MuJoCo, run forward dynamics at the 'default' key; a one-line report."""
+        import mujoco
+        import numpy as np
+
+        path = Path(path)
+        m = mujoco.MjModel.from_xml_path(str(path))
+        d = mujoco.MjData(m)
+        key = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_KEY, "default")
+        if key >= 0:
+            mujoco.mj_resetDataKeyframe(m, d, key)
+        mujoco.mj_forward(m, d)
+        finite = all(np.all(np.isfinite(a)) for a in (d.qacc, d.ten_length, d.actuator_force))
+        if not finite:
+            raise RuntimeError(f"{path.name}: MuJoCo {mujoco.__version__} loads it, but forward dynamics "
+                               "at the default pose is not finite")
+        return (f"{path.name}: MuJoCo {mujoco.__version__} OK — {m.nbody - 1} bodies, {m.njnt} joints, "
+                f"{m.ntendon} tendons, {m.nu} muscles, {m.nmesh} meshes; timestep {m.opt.timestep:g} s; "
+                f"default-pose forward dynamics finite (max |qacc| {float(np.max(np.abs(d.qacc), initial=0)):.3g})")
