@@ -34,7 +34,7 @@ joints:
     child: upper
     parent_frame: {translation: [0.1, 0.2, 0.0], rotation_xyz: [5, 0, 0]}
     dofs:
-      - {name: hip_pitch, axis: [0, 1, 0], range: [-60, 60], default: 10, positive: flexion,
+      - {name: hip_pitch, axis: [0, 1, 0], range: [-60, 60], default: 10, positive: extension,
          stiffness: 0.4, damping: 0.02, armature: 5.0e-4}
       - {name: hip_roll, axis: [1, 0, 0], range: [-30, 45], default: 0, positive: abduction,
          stiffness: 0.4, damping: 0.02, armature: 5.0e-4}
@@ -60,7 +60,7 @@ muscles:
     deactivation_time_constant: 4.0e-4
     fiber_damping: 0.001
     minimum_activation: 1.0e-4
-    actions: [{dof: hip_pitch, direction: positive, role: flexion, source: "by construction"}]
+    actions: [{dof: hip_pitch, direction: negative, role: flexion, source: "sign checked on the model (-dL/dq)"}]
   - name: hip_extensor
     group: hip
     path:
@@ -73,15 +73,15 @@ muscles:
     tendon_slack_length: 0.04
     max_contraction_velocity: 40
     pennation_angle: 5
-    actions: [{dof: hip_pitch, direction: negative, role: extension, source: "by construction"}]
+    actions: [{dof: hip_pitch, direction: positive, role: extension, source: "sign checked on the model (-dL/dq)"}]
   - name: knee_flexor
     group: knee
     path:
-      - {body: upper, pos: [0.03, 0.0, -0.1]}
-      - {body: lower, pos: [0.03, 0.0, -0.05]}
+      - {body: upper, pos: [-0.03, 0.0, -0.3]}
+      - {body: lower, pos: [-0.03, 0.0, -0.08]}
     max_isometric_force: {value: 5.0, provenance: estimated, source: "made up"}
     optimal_fiber_length: 0.2
     tendon_slack_length: 0.1
-    actions: [{dof: knee_pitch, direction: negative, role: flexion, source: "by construction"}]
+    actions: [{dof: knee_pitch, direction: positive, role: flexion, source: "sign checked on the model (-dL/dq)"}]
 landmarks:
   - {name: tip, body: tip, pos: [0, 0, 0]}

@@ -24,11 +24,11 @@
         <joint name="hip_roll" type="hinge" pos="0.0 0.0 0.0" axis="1.0 0.0 0.0" range="-0.5235987755982988 0.7853981633974483" limited="true" stiffness="22.91831180523293" springref="0.0" damping="1.1459155902616465" armature="0.0005" solreflimit="0.0002 1.0" solimplimit="0.9 0.95 0.001 0.5 2.0" />
         <site name="hip_flexor-P2" pos="0.05 0.0 -0.15" size="0.005" />
         <site name="hip_extensor-P3" pos="-0.05 0.0 -0.15" size="0.005" />
-        <site name="knee_flexor-P1" pos="0.03 0.0 -0.1" size="0.005" />
+        <site name="knee_flexor-P1" pos="-0.03 0.0 -0.3" size="0.005" />
         <body name="lower" pos="0.0 0.0 -0.52" quat="0.9996573249755574 0.0 0.0 -0.026176948307873156">
           <inertial pos="0.0 0.0 -0.2" mass="5e-06" fullinertia="1e-07 1e-07 1e-08 0.0 0.0 0.0" />
           <joint name="knee_pitch" type="hinge" pos="0.0 0.0 0.02" axis="-0.052335956242943835 0.9986295347545738 0.0" range="0.0 2.6179938779914944" limited="true" stiffness="0.0" springref="1.5707963267948966" damping="1.1459155902616465" armature="0.0005" solreflimit="0.0002 1.0" solimplimit="0.9 0.95 0.001 0.5 2.0" />
-          <site name="knee_flexor-P2" pos="0.03 0.0 -0.05" size="0.005" />
+          <site name="knee_flexor-P2" pos="-0.03 0.0 -0.08" size="0.005" />
           <body name="tip" pos="0.0 0.0 -0.4" quat="1.0 0.0 0.0 0.0">
             <inertial pos="0.0 0.0 0.0" mass="1e-06" fullinertia="1e-09 1e-09 1e-09 0.0 0.0 0.0" />
             <site name="tip" pos="0.0 0.0 0.0" size="0.005" />
@@ -56,7 +56,8 @@
     <!-- lengthrange: computed by flycompile (corners + scrambled Sobol(4096) over the spanned joint ranges, L-BFGS-B refinement of the 4 best, widened by 1e-9 relative); range: normalised fibre lengths at its ends (rigid tendon), so MuJoCo's L0 = optimal fibre length -->
     <muscle name="hip_flexor" tendon="hip_flexor" ctrllimited="true" ctrlrange="0 1" lengthrange="0.11648114677933884 0.3077028143355044" force="10.0" range="0.44320764519559225 1.718018762236696" lmin="0.4441" lmax="1.8123" vmax="40.0" fpmax="0.8173265583337527" fvmax="1.4" timeconst="0.0001 0.0004" />
     <muscle name="hip_extensor" tendon="hip_extensor" ctrllimited="true" ctrlrange="0 1" lengthrange="0.15203041497888303 0.41252534955937303" force="10.0" range="0.7519375464300624 2.4850311765801587" lmin="0.4441" lmax="1.8123" vmax="39.91847978789599" fpmax="0.8173265583337527" fvmax="1.4" timeconst="0.01 0.04" />
-    <muscle name="knee_flexor" tendon="knee_flexor" ctrllimited="true" ctrlrange="0 1" lengthrange="0.36584537843242065 0.4772675503050069" force="5.0" range="1.329226892162103 1.8863377515250346" lmin="0.4441" lmax="1.8123" vmax="10.0" fpmax="0.8173265583337527" fvmax="1.4" timeconst="0.01 0.04" />
+    <!-- knee_flexor: reachable length 0.09860991838333304..0.30000411166756813 mm, but below the tendon slack length 0.1 mm the rigid-tendon fibre length is not positive: lengthrange starts there; MuJoCo extrapolates the same length map below it -->
+    <muscle name="knee_flexor" tendon="knee_flexor" ctrllimited="true" ctrlrange="0 1" lengthrange="0.1 0.30000411166756813" force="5.0" range="0.0 1.0000205583378405" lmin="0.4441" lmax="1.8123" vmax="10.0" fpmax="0.8173265583337527" fvmax="1.4" timeconst="0.01 0.04" />
   </actuator>
   <sensor>
     <tendonpos name="hip_flexor-length" tendon="hip_flexor" />
