@@ -1,0 +1,453 @@
+"""Build specs/drosophila/foreleg.yaml from the paper's OpenSim model: a reproducible, checked curation.
+
+Run from anywhere:  python specs/drosophila/make_foreleg.py [--out PATH] [--osim PATH]
+
+What it does (every step is code, so the spec can be regenerated and diffed):
+
+1. imports ``source/flymimic_best_combined.osim`` (Özdil, Ning et al. 2025, FlyMimic,
+   Apache-2.0; byte-identical copy of the paper's ``best_combined.osim``) with
+   :func:`flycompile.importers.import_osim`, units mm, g, s (the file says
+   ``length_units m`` but its numbers are mm/g/s: gravity 9806.65), keeping the
+   Thorax and the left foreleg (coxa, trochanter, femur, tibia, tarsus 1-5);
+2. renames the three joints (thorax_coxa, coxa_trochanter, femur_tibia) and
+   keeps the .osim DoF names, so the recordings map 1:1;
+3. names the positive direction of every DoF from the model's geometry at
+   the default pose and checks it over the DoF's range (``_positive_checks``);
+4. adds the passive properties of the paper's MuJoCo variants (armature,
+   damping, stiffness, per-DoF spring reference);
+5. declares each muscle's literature role (Soler et al. 2004; Azevedo et al.
+   2024, via the data README) as actions, mapped to a DoF and sign by step 3,
+   and checks each against the model's moment arm (−dL/dq, central differences
+   of :func:`flycompile.kinematics.path_length`) at the default pose, over the
+   DoF's range and at 200 random poses; disagreements and sign flips are
+   written into the spec (provenance source and comments), never hidden;
+6. adds IK landmarks (ThC, CTr, FTi, TiTa, Claw) and copies the meshes used.
+
+Deterministic: same inputs → byte-identical YAML (fixed seed, fixed rounding in comments).
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import struct
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent.parent))  # run from a checkout without installing
+
+from flycompile.importers import import_osim, write_spec_yaml  # noqa: E402
+from flycompile.kinematics import body_transforms, path_length  # noqa: E402
+from flycompile.lower import lower  # noqa: E402
+from flycompile.spec import Spec  # noqa: E402
+
+OSIM = HERE / "source" / "flymimic_best_combined.osim"
+MESH_SEARCH = [HERE / "meshes", Path("/work/shared/data/meshes/stl")]
+OUT = HERE / "foreleg.yaml"
+KEEP = r"^(Thorax|LF(Coxa|Trochanter|Femur|Tibia|Tarsus[1-5]))$"
+UNITS = "mm,g,s"
+
+PAPER = "Özdil, Ning et al. 2025"
+SRC = f"flymimic_best_combined.osim ({PAPER}, FlyMimic)"
+ROLE_SRC = "Soler et al. 2004; Azevedo et al. 2024 (role)"
+PASSIVE_SRC = f"{PAPER}, MuJoCo variants (FlyMimic)"
+
+JOINT_NAMES = {"joint_LFCoxa": "thorax_coxa", "joint_LFTrochanter": "coxa_trochanter", "joint_LFTibia": "femur_tibia"}
+
+# Passive properties of the paper's MuJoCo variants (data README): same armature, damping and stiffness on
+# every DoF, per-DoF spring reference in DoF order.  Units: g*mm^2, uN*mm*s/rad, uN*mm/rad, rad.
+ARMATURE = 5e-4
+DAMPING = 0.02
+STIFFNESS = 0.4
+SPRING_REF = {"joint_LFCoxa_yaw": -0.11, "joint_LFCoxa_pitch": 0.35, "joint_LFCoxa_roll": 0.5,
+              "joint_LFTrochanter_yaw": -0.1, "joint_LFTrochanter_pitch": -2.8, "joint_LFTrochanter_roll": 0.0,
+              "joint_LFTibia_pitch": 2.0}
+
+# (positive name, negative name) of each DoF; _positive_checks() verifies them on the model and fails otherwise.
+DIRECTIONS = {
+    "joint_LFCoxa_yaw": ("abduction", "adduction"),
+    "joint_LFCoxa_pitch": ("remotion", "promotion"),
+    "joint_LFCoxa_roll": ("posterior rotation", "anterior rotation"),
+    "joint_LFTrochanter_yaw": ("femur adduction", "femur abduction"),
+    "joint_LFTrochanter_pitch": ("extension", "flexion"),
+    "joint_LFTrochanter_roll": ("medial rotation", "lateral rotation"),
+    "joint_LFTibia_pitch": ("flexion", "extension"),
+}
+
+# The literature roles (data README table) → (DoF, anatomical direction name in DIRECTIONS)
+ROLE_MOTION = {
+    "promotion": ("joint_LFCoxa_pitch", "promotion"),
+    "remotion": ("joint_LFCoxa_pitch", "remotion"),
+    "abduction": ("joint_LFCoxa_yaw", "abduction"),
+    "adduction": ("joint_LFCoxa_yaw", "adduction"),
+    # "anterior/posterior rotator": read as the rotation of the coxa about its long axis that moves the
+    # femur tip anteriorly / posteriorly (an interpretation: the sources name no sign convention)
+    "anterior rotation": ("joint_LFCoxa_roll", "anterior rotation"),
+    "posterior rotation": ("joint_LFCoxa_roll", "posterior rotation"),
+    "trochanter flexion": ("joint_LFTrochanter_pitch", "flexion"),
+    "trochanter extension": ("joint_LFTrochanter_pitch", "extension"),
+    "tibia flexion": ("joint_LFTibia_pitch", "flexion"),
+    "tibia extension": ("joint_LFTibia_pitch", "extension"),
+}
+
+# muscle → (Miller number, literature role as written in the data README, roles declared as actions)
+MUSCLES = {
+    "LFC_tergopleural_promotor_a": ("28a", "coxa promotion (swing)", ["promotion"]),
+    "LFC_tergopleural_promotor_b": ("28b", "coxa promotion (swing)", ["promotion"]),
+    "LFC_pleural_remotor_and_abductor": ("29", "coxa remotion and abduction (stance onset)", ["remotion", "abduction"]),
+    "LFC_pleural_promotor": ("30", "coxa promotion (swing)", ["promotion"]),
+    "LFC_sternal_anterior_rotator": ("31", "coxa rotation", ["anterior rotation"]),
+    "LFC_sternal_posterior_rotator": ("32", "coxa remotion/rotation (stance)", ["remotion", "posterior rotation"]),
+    "LFC_sternal_adductor": ("33", "coxa adduction", ["adduction"]),
+    "LFF_trochanter_flexor_a": ("", "trochanter flexion", ["trochanter flexion"]),
+    "LFF_trochanter_flexor_b": ("", "trochanter flexion", ["trochanter flexion"]),
+    "LFF_accesory_trochanter_flexor": ("", "trochanter flexion", ["trochanter flexion"]),
+    "LFF_sterno-tergo-trochanter_extensor_a": ("", "trochanter extension", ["trochanter extension"]),
+    "LFF_sterno-tergo-trochanter_extensor_b": ("", "trochanter extension", ["trochanter extension"]),
+    "LFF_trochanter_extensor": ("", "trochanter extension", ["trochanter extension"]),
+    "LFTibia_flex_93434": ("", "tibia flexion", ["tibia flexion"]),
+    "LFTibia_extensor_93932": ("", "tibia extension", ["tibia extension"]),
+}
+GROUP_OF_JOINT = {"thorax_coxa": "ThC", "coxa_trochanter": "CTr", "femur_tibia": "FTi"}
+
+# Segment lengths between the 3D keypoints of the two recordings described in the data README (median over
+# frames, mm), measured once from ../shared/data/pose3d/*.csv; used only to choose the CTr landmark.
+KEYPOINT_CTR_FTI = {"grooming (SeqIKPy, Anipose)": 0.7308, "walking (DeepFly3D)": 0.7312}
+KEYPOINT_TITA_CLAW = {"grooming (SeqIKPy, Anipose)": 0.5991, "walking (DeepFly3D)": 0.7847}
+
+N_RANDOM = 200
+SEED = 0
+H = 1e-6  # rad, central-difference step for moment arms
+
+
+# ----------------------------------------------------------------------------- helpers
+def stl_vertices(path: Path) -> np.ndarray:
+    """Vertices of a binary or ASCII STL (n, 3)."""
+    data = path.read_bytes()
+    n = struct.unpack("<I", data[80:84])[0] if len(data) >= 84 else 0
+    if len(data) == 84 + 50 * n:
+        rec = np.frombuffer(data[84:], dtype=np.dtype([("n", "<f4", 3), ("v", "<f4", (3, 3)), ("a", "<u2")]))
+        return rec["v"].reshape(-1, 3).astype(float)
+    pts = [line.split()[1:4] for line in data.decode("ascii", "replace").splitlines() if line.strip().startswith("vertex")]
+    return np.array(pts, dtype=float)
+
+
+def fmt(x: float, nd: int = 1) -> str:
+    s = f"{x:+.{nd}f}"
+    return "0" if float(s) == 0 else s
+
+
+def _wrap(text: str, width: int = 108) -> str:
+    """Wrap each paragraph line of a comment (continuation lines indented by two)."""
+    return "\n".join("\n".join(textwrap.wrap(line, width, subsequent_indent="  ", break_on_hyphens=False)) or ""
+                     for line in text.splitlines())
+
+
+def build_model(data: dict):
+    return lower(Spec.model_validate(data))
+
+
+class Geometry:
+    """Points of the lowered model in the Thorax frame, moment arms, and pose sampling."""
+
+    def __init__(self, model):
+        self.m = model
+        self.q0 = model.default_q()
+        self.idx = {n: i for i, n in enumerate(model.dof_names)}
+        rng = np.random.default_rng(SEED)
+        lo, hi = model.q_range().T
+        self.Q = lo + (hi - lo) * rng.random((N_RANDOM, len(lo)))
+        self._arms: dict = {}
+
+    def points(self, q) -> dict:
+        Ts = body_transforms(self.m, q)
+        Tt = np.linalg.inv(Ts["Thorax"])
+        return {b: (Tt @ Ts[b][:, 3])[:3] for b in ("LFCoxa", "LFTrochanter", "LFTibia", "LFTarsus1")}
+
+    def d(self, f, q, i):
+        qp, qm = q.copy(), q.copy()
+        qp[i] += H
+        qm[i] -= H
+        return (f(qp) - f(qm)) / (2 * H)
+
+    def along_range(self, i, n=41):
+        lo, hi = self.m.dofs[i].range
+        for x in np.linspace(lo, hi, n):
+            q = self.q0.copy()
+            q[i] = x
+            yield q
+
+    def arms(self, i: int) -> dict:
+        """Moment arms about DoF i of every muscle: {name: (at default, along the range (41,), at random poses (N,))}."""
+        if i not in self._arms:
+            poses = [self.q0] + list(self.along_range(i)) + list(self.Q)
+            r = np.zeros((len(poses), len(self.m.muscles)))
+            for k, q in enumerate(poses):
+                qp, qm = q.copy(), q.copy()
+                qp[i] += H
+                qm[i] -= H
+                Tp, Tm = body_transforms(self.m, qp), body_transforms(self.m, qm)
+                for n, mu in enumerate(self.m.muscles):
+                    r[k, n] = -(path_length(Tp, mu.path) - path_length(Tm, mu.path)) / (2 * H)
+            self._arms[i] = {mu.name: (r[0, n], r[1:42, n], r[42:, n]) for n, mu in enumerate(self.m.muscles)}
+        return self._arms[i]
+
+
+def _angle(a, b, c) -> float:
+    u, v = a - b, c - b
+    return float(np.arccos(np.clip(u @ v / np.linalg.norm(u) / np.linalg.norm(v), -1, 1)))
+
+
+def _positive_checks(g: Geometry) -> dict[str, str]:
+    """Check DIRECTIONS on the model; returns one comment per DoF.  Thorax frame: x anterior, y left, z dorsal."""
+    def P(q, _c={}):  # noqa: B006 - a per-call cache: each test reads several points of the same pose
+        key = q.tobytes()
+        if key not in _c:
+            _c.clear()
+            _c[key] = g.points(q)
+        return _c[key]
+
+    tests = {
+        # quantity whose sign names the positive direction, the sign expected, what it means
+        "joint_LFCoxa_yaw": (lambda q: P(q)["LFTrochanter"][1], +1, "d(y of CTr)/dq > 0: the coxa tip moves laterally (+y, left)"),
+        "joint_LFCoxa_pitch": (lambda q: P(q)["LFTrochanter"][0], -1, "d(x of CTr)/dq < 0: the coxa tip moves posteriorly"),
+        "joint_LFCoxa_roll": (lambda q: P(q)["LFTibia"][0], -1,
+                              "rotation about the coxa's long axis; d(x of FTi)/dq < 0: the femur tip moves posteriorly"),
+        "joint_LFTrochanter_yaw": (lambda q: P(q)["LFTibia"][1], -1, "d(y of FTi)/dq < 0: the femur tip moves medially"),
+        "joint_LFTrochanter_pitch": (lambda q: _angle(P(q)["LFCoxa"], P(q)["LFTrochanter"], P(q)["LFTibia"]), +1,
+                                     "the coxa-femur angle (ThC-CTr-FTi) opens"),
+        "joint_LFTrochanter_roll": (lambda q: P(q)["LFTarsus1"][1], -1,
+                                    "rotation about the femur's long axis; d(y of TiTa)/dq < 0: the tibia tip swings medially"),
+        "joint_LFTibia_pitch": (lambda q: _angle(P(q)["LFTrochanter"], P(q)["LFTibia"], P(q)["LFTarsus1"]), -1,
+                                "the femur-tibia angle (CTr-FTi-TiTa) closes"),
+    }
+    out = {}
+    for name, (f, sign, what) in tests.items():
+        i = g.idx[name]
+        d0 = g.d(f, g.q0, i)
+        if np.sign(d0) != sign:
+            raise SystemExit(f"{name}: positive direction '{DIRECTIONS[name][0]}' contradicts the model ({what}: got {d0:+.3g})")
+        vals = np.array([g.d(f, q, i) for q in g.along_range(i)])
+        agree = float(np.mean(np.sign(vals) == sign))
+        rng = "the same sign over the whole range" if agree == 1.0 else \
+            f"NOT over the whole range: the same sign at {100 * agree:.0f}% of 41 points of the range"
+        unit = "rad/rad" if "angle" in what else "mm/rad"  # angle tests vs point-velocity tests
+        out[name] = f"positive = {DIRECTIONS[name][0]}: {what} ({fmt(d0, 2)} {unit} at the default pose; {rng})"
+    return out
+
+
+def _action(g: Geometry, muscle, role: str) -> tuple[dict, str, str]:
+    """The declared action, its model check as a comment line, and a short verdict for the provenance."""
+    dof, motion = ROLE_MOTION[role]
+    pos, neg = DIRECTIONS[dof]
+    direction = "positive" if motion == pos else "negative"
+    sign = 1 if direction == "positive" else -1
+    i = g.idx[dof]
+    r0, rr, rq = g.arms(i)[muscle.name]
+    xs = np.linspace(*g.m.dofs[i].range, len(rr))
+    frac = float(np.mean(np.sign(rq) == sign))
+    wrong = np.sign(rr) != sign
+    um = 1000.0
+    detail = (f"{role} = {dof} {direction}: moment arm {fmt(r0 * um)} um at the default pose, "
+              f"{fmt(rr.min() * um)}..{fmt(rr.max() * um)} um over the {dof} range (others at default); "
+              f"sign as declared in {100 * frac:.0f}% of {N_RANDOM} random poses (all DoFs varied)")
+    if np.sign(r0) != sign:
+        verdict = f"the MODEL DISAGREES with the literature role ({role}) at the default pose"
+        check = "disagrees at the default pose"
+    elif wrong.any():
+        verdict = (f"the sign FLIPS over the {dof} range ({role}: opposite for q in "
+                   f"[{xs[wrong].min():.2f}, {xs[wrong].max():.2f}] rad, others at default)")
+        check = "agrees at the default pose, flips over the DoF's range"
+    else:
+        verdict = ""
+        check = "agrees over the DoF's range"
+    act = {"dof": dof, "direction": direction, "role": role, "source": f"{ROLE_SRC}; sign checked on the model: {check}"}
+    return act, detail + (f" -> {verdict}" if verdict else f" -> agrees over the whole {dof} range"), verdict
+
+
+def _group(model, muscle) -> str:
+    """The joint a muscle spans (its first and last path bodies), by the renamed joint names."""
+    first, last = muscle.path[0].body, muscle.path[-1].body
+    chain = []
+    cur = last
+    while cur != first and cur != "ground":
+        j = model.joint_of(cur)
+        if j.dofs:
+            chain.append(j.name)
+        cur = j.parent
+    if cur != first or len(chain) != 1:
+        raise SystemExit(f"{muscle.name}: spans {chain or 'no'} DoF joints from {first} to {last}; expected exactly one")
+    return GROUP_OF_JOINT[chain[0]]
+
+
+# ----------------------------------------------------------------------------- the curation
+def make(out: Path, osim: Path) -> list[str]:
+    warnings: list[str] = []
+    data = import_osim(osim, keep=KEEP, units=UNITS, mesh_search=MESH_SEARCH, warnings=warnings)
+    comments: dict[tuple, str] = {}
+
+    # joints: rename; DoF passive properties
+    for j in data["joints"]:
+        j["name"] = JOINT_NAMES[j["name"]]
+    passive = lambda v: {"value": v, "provenance": "literature", "source": PASSIVE_SRC}  # noqa: E731
+    for j in data["joints"]:
+        for dof in j["dofs"]:
+            n = dof["name"]
+            new = {k: dof[k] for k in ("name", "axis", "range", "default")}
+            new["positive"] = DIRECTIONS[n][0]
+            new["clamped"] = dof["clamped"]
+            new["stiffness"] = passive(STIFFNESS)
+            new["spring_ref"] = SPRING_REF[n]
+            new["damping"] = passive(DAMPING)
+            new["armature"] = passive(ARMATURE)
+            dof.clear()
+            dof.update(new)
+
+    # meshes: copy the files used, reference them relative to the spec
+    mesh_dir = out.parent / "meshes"
+    mesh_dir.mkdir(parents=True, exist_ok=True)
+    for b in data["bodies"]:
+        for mesh in b.get("meshes", []):
+            src = Path(mesh["file"])
+            dst = mesh_dir / src.name
+            if src.resolve() != dst.resolve():
+                shutil.copyfile(src, dst)
+            mesh["file"] = f"meshes/{src.name}"
+        b["provenance"] = {"kind": "literature", "source": SRC}
+
+    # landmarks are chosen below; the .osim's markers (m_coxa, ...) sit at the same body origins
+    data.pop("landmarks", None)
+    model = build_model(data)
+    g = Geometry(model)
+
+    # DoF directions, checked on the model
+    checks = _positive_checks(g)
+    for ji, j in enumerate(data["joints"]):
+        for di, dof in enumerate(j["dofs"]):
+            comments[("joints", ji, "dofs", di)] = checks[dof["name"]]
+
+    # muscles: group, actions checked against the model, provenance
+    muscles = []
+    for mi, mu in enumerate(data["muscles"]):
+        mm = model.muscle(mu["name"])
+        miller, lit, roles = MUSCLES[mu["name"]]
+        actions, lines, verdicts = [], [], []
+        for role in roles:
+            act, line, verdict = _action(g, mm, role)
+            actions.append(act)
+            lines.append(line)
+            if verdict:
+                verdicts.append(verdict)
+        r0 = [g.arms(i)[mm.name][0] for i in range(len(model.dofs))]
+        spanned = ", ".join(f"{n.replace('joint_LF', '')} {fmt(r * 1000)}" for n, r in zip(model.dof_names, r0) if abs(r) > 1e-9)
+        head = f"{'Miller ' + miller + ', ' if miller else ''}{mu['name']}: literature role {lit} ({ROLE_SRC.replace(' (role)', '')})"
+        if any("rotation" in r for r in roles):
+            head += (". The direction of rotation is read from the muscle's name (anterior/posterior rotator: the "
+                     "rotation moving the femur tip anteriorly/posteriorly); the sources give no sign convention")
+        comments[("muscles", mi)] = "\n".join([head, f"model moment arms (-dL/dq, um) at the default pose: {spanned}"] + lines)
+        new = {"name": mu["name"], "group": _group(model, mm)}
+        new.update({k: v for k, v in mu.items() if k not in ("name", "provenance")})
+        new["actions"] = actions
+        src = SRC + ("; model check: " + "; ".join(verdicts) if verdicts else "")
+        new["provenance"] = {"kind": "literature", "source": src}
+        muscles.append(new)
+    data["muscles"] = muscles
+
+    # landmarks for inverse kinematics
+    Ts = body_transforms(model)
+    org = {b: Ts[b][:3, 3] for b in ("LFCoxa", "LFTrochanter", "LFFemur", "LFTibia", "LFTarsus1", "LFTarsus5")}
+    d_tro = float(np.linalg.norm(org["LFTibia"] - org["LFTrochanter"]))
+    d_fem = float(np.linalg.norm(org["LFTibia"] - org["LFFemur"]))
+    kp = ", ".join(f"{k} {v:.3f}" for k, v in KEYPOINT_CTR_FTI.items())
+    t5 = model.body("LFTarsus5")
+    verts = stl_vertices(out.parent / model.body("LFTarsus5").meshes[0].file) * np.asarray(t5.meshes[0].scale)
+    # distal direction of tarsus 5: the direction from the Tarsus4 origin to the Tarsus5 origin (the chain's axis),
+    # expressed in the Tarsus5 frame (welded, so a fixed rotation)
+    T45 = np.linalg.inv(Ts["LFTarsus5"]) @ Ts["LFTarsus4"]
+    axis = -T45[:3, 3] / np.linalg.norm(T45[:3, 3])
+    tip = verts[int(np.argmax(verts @ axis))]
+    claw = [float(x) for x in np.round(tip, 6)]
+    tita_claw = float(np.linalg.norm(Ts["LFTarsus5"][:3, :3] @ tip + Ts["LFTarsus5"][:3, 3] - org["LFTarsus1"]))
+    kp2 = ", ".join(f"{k} {v:.3f}" for k, v in KEYPOINT_TITA_CLAW.items())
+    origin = lambda b: {"kind": "derived", "source": f"origin of {b} (joint centre) in {SRC}"}  # noqa: E731
+    data["landmarks"] = [
+        {"name": "ThC", "body": "LFCoxa", "pos": [0.0, 0.0, 0.0], "provenance": origin("LFCoxa")},
+        {"name": "CTr", "body": "LFTrochanter", "pos": [0.0, 0.0, 0.0], "provenance": origin("LFTrochanter")},
+        {"name": "FTi", "body": "LFTibia", "pos": [0.0, 0.0, 0.0], "provenance": origin("LFTibia")},
+        {"name": "TiTa", "body": "LFTarsus1", "pos": [0.0, 0.0, 0.0], "provenance": origin("LFTarsus1")},
+        {"name": "Claw", "body": "LFTarsus5", "pos": claw,
+         "provenance": {"kind": "derived", "source": "distal tip of LFTarsus5.stl (FlyMimic mesh): the vertex farthest "
+                        "along the Tarsus4->Tarsus5 direction, rounded to 1e-6 mm"}},
+    ]
+    comments[("landmarks",)] = (
+        "Landmarks for inverse kinematics, named as the 3D keypoints of NeuroMechFly/DeepFly3D (LF_ThC, ..., LF_Claw).\n"
+        f"CTr is the coxa-trochanter joint (LFTrochanter origin), not the trochanter-femur weld (LFFemur origin): the "
+        f"keypoints' CTr-FTi distance ({kp} mm, median) is closer to LFTrochanter-LFTibia ({d_tro:.3f} mm) than to "
+        f"LFFemur-LFTibia ({d_fem:.3f} mm), and NeuroMechFly's femur (which includes the trochanter) starts at that joint.\n"
+        f"Claw: the mesh tip puts TiTa-Claw at {tita_claw:.3f} mm (keypoints: {kp2} mm, median); the Tarsus5 origin "
+        f"alone would give {float(np.linalg.norm(org['LFTarsus5'] - org['LFTarsus1'])):.3f} mm.")
+
+    # meshes: the STL vertices are metres (see the comment), the .osim's scale 1000 makes them mm
+    cox = stl_vertices(out.parent / model.body("LFCoxa").meshes[0].file)
+    cox_len = float(np.linalg.norm(org["LFTrochanter"] - org["LFCoxa"]))
+    comments[("bodies",)] = (
+        "Bodies, masses, centres of mass and inertias exactly as in the .osim (mm, g).\n"
+        f"Mesh scale 1000: the STL vertices are in metres (LFCoxa.stl spans {np.ptp(cox[:, 2]):.3g} along z; the coxa is "
+        f"{cox_len:.3f} mm from ThC to CTr), so the .osim's scale_factors 1000 give mm; the data README's 'meshes in mm' "
+        "does not hold for the files.")
+    comments[("joints",)] = (
+        "Joints as in the .osim (CustomJoints, successive rotations), renamed; DoF names kept from the .osim. "
+        "Thorax frame: x anterior, y left, z dorsal.\n"
+        "Passive properties (armature+damping+stiffness, the paper's third passive condition): armature 5e-4 g*mm^2, "
+        f"damping 0.02 uN*mm*s/rad, stiffness 0.4 uN*mm/rad, spring_ref per DoF ({PASSIVE_SRC}); set a value to 0 in a "
+        "spec that `extends` this one for the other conditions.")
+    comments[("muscles",)] = (
+        "Muscle parameters and path points exactly as in the .osim (Millard2012EquilibriumMuscle, rigid tendon, "
+        "default curves; OpenSim's damped Millard model uses an active force-length minimum of 0, as the file states).\n"
+        "Actions: the literature role, mapped to a DoF and sign by the DoF directions above, then checked against the "
+        f"model's moment arm (-dL/dq, central differences); the checks below were computed by make_foreleg.py (seed {SEED}).")
+
+    spec = {
+        "flycompile": 1,
+        "name": "drosophila_foreleg",
+        "description": ("Left foreleg of Drosophila melanogaster with 7 DoFs (thorax-coxa 3, coxa-trochanter 3, "
+                        "femur-tibia 1) and 15 muscle-tendon units: the paper's OpenSim model (" + PAPER +
+                        ", FlyMimic), Thorax and left foreleg only."),
+        "units": data["units"],
+        "gravity": data["gravity"],
+        "provenance": {"kind": "literature", "source": SRC},
+        "credits": ("Model, meshes and muscle parameters: FlyMimic, " + PAPER + " (Apache-2.0); model authors "
+                    "Gizem Ozdil, Chuanfang Ning (.osim credits). Muscle roles: Soler et al. 2004; Azevedo et al. 2024. "
+                    "Curated by specs/drosophila/make_foreleg.py; see NOTICE."),
+        "bodies": data["bodies"],
+        "joints": data["joints"],
+        "muscles": data["muscles"],
+        "landmarks": data["landmarks"],
+    }
+    # the curated spec must still be a valid spec
+    build_model(spec)
+    header = ("Drosophila left foreleg (7 DoFs, 15 MTUs), generated by make_foreleg.py from source/flymimic_best_combined.osim\n"
+              f"({PAPER}, FlyMimic, Apache-2.0). Do not edit by hand: change make_foreleg.py and rerun it.\n"
+              "Units: mm, g, s, rad; forces uN, torques uN*mm.")
+    comments = {k: _wrap(v) for k, v in comments.items()}
+    write_spec_yaml(spec, out, header=header, comments=comments)
+    return warnings
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", type=Path, default=OUT, help="output spec (meshes are copied next to it, in meshes/)")
+    ap.add_argument("--osim", type=Path, default=OSIM, help="the paper's .osim")
+    a = ap.parse_args(argv)
+    for w in make(a.out, a.osim):
+        print(f"warning: {w}", file=sys.stderr)
+    print(a.out)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
