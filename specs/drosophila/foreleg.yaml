@@ -116,7 +116,7 @@ joints:
       # positive = abduction: d(y of CTr)/dq > 0: the coxa tip moves laterally (+y, left) (+0.39 mm/rad at the
       #   default pose; the same sign over the whole range)
       - {name: joint_LFCoxa_yaw, axis: [1.0, 0.0, 0.0], range: [-0.5970218770411773, 0.27453292519909944],
-         default: 0.17453292516561536, positive: abduction, clamped: false,
+         default: 0.17453292516561536, positive: abduction, clamped: true,
          stiffness: {value: 0.4, provenance: literature, source: "Özdil, Ning et al. 2025, MuJoCo variants (FlyMimic)"},
          spring_ref: -0.11,
          damping: {value: 0.02, provenance: literature, source: "Özdil, Ning et al. 2025, MuJoCo variants (FlyMimic)"},
@@ -124,7 +124,7 @@ joints:
       # positive = remotion: d(x of CTr)/dq < 0: the coxa tip moves posteriorly (-0.40 mm/rad at the default pose;
       #   the same sign over the whole range)
       - {name: joint_LFCoxa_pitch, axis: [0.0, 1.0, 0.0], range: [-0.5782672028907907, 0.7375110184370054],
-         default: 0.43571219028535296, positive: remotion, clamped: false,
+         default: 0.43571219028535296, positive: remotion, clamped: true,
          stiffness: {value: 0.4, provenance: literature, source: "Özdil, Ning et al. 2025, MuJoCo variants (FlyMimic)"},
          spring_ref: 0.35,
          damping: {value: 0.02, provenance: literature, source: "Özdil, Ning et al. 2025, MuJoCo variants (FlyMimic)"},
@@ -145,7 +145,7 @@ joints:
       # positive = femur adduction: d(y of FTi)/dq < 0: the femur tip moves medially (-0.34 mm/rad at the default
       #   pose; the same sign over the whole range)
       - {name: joint_LFTrochanter_yaw, axis: [1.0, 0.0, 0.0], range: [-1.196123462858196, 0.2745329227187855],
-         default: -0.40814623002842204, positive: "femur adduction", clamped: false,
+         default: -0.40814623002842204, positive: "femur adduction", clamped: true,
          stiffness: {value: 0.4, provenance: literature, source: "Özdil, Ning et al. 2025, MuJoCo variants (FlyMimic)"},
          spring_ref: -0.1,
          damping: {value: 0.02, provenance: literature, source: "Özdil, Ning et al. 2025, MuJoCo variants (FlyMimic)"},
@@ -154,7 +154,7 @@ joints:
       #   sign over the whole range)
       - {name: joint_LFTrochanter_pitch, axis: [0.0, 1.0, 0.0],
          range: [-3.2415926534714785, -1.216808372274034], default: -2.3879959645517985, positive: extension,
-         clamped: false,
+         clamped: true,
          stiffness: {value: 0.4, provenance: literature, source: "Özdil, Ning et al. 2025, MuJoCo variants (FlyMimic)"},
          spring_ref: -2.8,
          damping: {value: 0.02, provenance: literature, source: "Özdil, Ning et al. 2025, MuJoCo variants (FlyMimic)"},
@@ -163,7 +163,7 @@ joints:
       #   medially (-0.50 mm/rad at the default pose; the same sign over the whole range)
       - {name: joint_LFTrochanter_roll, axis: [0.0, 0.0, 1.0],
          range: [-0.2745329251865572, 1.3837495659465573], default: 0.17015948733009978,
-         positive: "medial rotation", clamped: false,
+         positive: "medial rotation", clamped: true,
          stiffness: {value: 0.4, provenance: literature, source: "Özdil, Ning et al. 2025, MuJoCo variants (FlyMimic)"},
          spring_ref: 0.0,
          damping: {value: 0.02, provenance: literature, source: "Özdil, Ning et al. 2025, MuJoCo variants (FlyMimic)"},

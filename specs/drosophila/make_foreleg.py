@@ -299,7 +299,10 @@ def make(out: Path, osim: Path) -> list[str]:
             n = dof["name"]
             new = {k: dof[k] for k in ("name", "axis", "range", "default")}
             new["positive"] = DIRECTIONS[n][0]
-            new["clamped"] = dof["clamped"]
+            # The .osim clamps only ThC roll and FTi pitch (OpenSim 4.6 defaults `clamped` to false), but
+            # a muscle-driven simulation needs every anatomical range enforced: without limits the coxa
+            # leaves its range under full activation. Our choice, not the paper's; the ranges are the paper's.
+            new["clamped"] = True
             new["stiffness"] = passive(STIFFNESS)
             new["spring_ref"] = SPRING_REF[n]
             new["damping"] = passive(DAMPING)
