@@ -15,12 +15,12 @@ its length; a DoF that is not clamped is sampled over its declared range too):
    forward kinematics (independent of flycompile.kinematics' per-pose loop, but the same
    composition ``parent · parent_frame · R(a1,q1)·R(a2,q2)·R(a3,q3) · child_frame⁻¹``):
    all 2^k corners (path lengths of straight segments are often extremal at corners),
-   the box centre and face centres, and a scrambled Sobol sequence of ``samples``
-   points (scipy.stats.qmc, fixed seed, so output is deterministic).
+   the box centre and face centres, and a Halton sequence of ``samples``
+   points (a Halton sequence: deterministic).
 3. *Local refinement*: from the ``starts`` best samples for the minimum and for the
-   maximum, bounded L-BFGS-B (scipy) on the path length with a central-difference
-   gradient (step 1e-6 rad, evaluated as one vectorised batch; truncation error
-   ~1e-13 mm).  The extreme over all samples and refined optima is kept.
+   maximum, a shrinking random-box search clipped to the joint ranges (``_zoom``; all
+   starts of a muscle in one vectorised batch per iteration).  The extreme over all
+   samples and refined optima is kept.
 4. *Safety margin*: the interval is widened by ``margin`` (relative to the length,
    default 1e-9) so that lengths evaluated by MuJoCo's own kinematics (which differ
    from numpy's by rounding, ~1e-15 relative) always lie inside it.
@@ -29,11 +29,10 @@ Accuracy: every reported extreme is a length actually attained at a pose inside 
 (an inner bound), widened by the margin; it is the global extreme whenever that lies in the
 basin of one of the refined starts.  Measured (scipy 1.17) on the foreleg built from
 the published .osim (15 muscles, 1–3 DoFs each) and on specs/tiny/two_link.yaml: the default
-search (4096 Sobol, 4 starts) agrees with a 16× denser one (65536 Sobol, 32 starts) to
-1e-9 relative (the margin, i.e. identical extremes), every one of 10^6 uniform random poses
-per muscle lies inside the range, and the refinement tightens the range by up to 1 % of its
-span over the best sample alone (interior extremes are common).  Cost ~0.2–0.3 s for the
-foreleg.  tests/test_backend_mjcf.py checks 2000 MuJoCo tendon lengths per model against it.
+search (1024 Halton points, 3 starts, 12 zoom iterations) agrees with 4096 Sobol + 4 L-BFGS-B
+starts to < 1e-15 relative (benchmarks/bench_compile.py prints the check), every one of
+10^6 uniform random poses per muscle lies inside the range, and the refinement tightens the
+range by up to 1 % of its span over the best sample alone (interior extremes are common).  tests/test_backend_mjcf.py checks 2000 MuJoCo tendon lengths per model against it.
 
 Physically the MJCF muscle does *not* depend on how tight the range is: the backend
 derives MuJoCo's ``range`` from the same ``lengthrange`` so that MuJoCo's optimal length
@@ -142,43 +141,70 @@ class _Chain:
 # ----------------------------------------------------------------------------- the search
 
 
+_PRIMES = (2, 3, 5, 7, 11, 13, 17, 19, 23, 29, 31, 37)
+
+
+def _halton(n: int, k: int) -> np.ndarray:
+    """First n points of the k-dimensional Halton sequence (radical inverses in the first k primes).
+
+    A deterministic low-discrepancy cover in pure numpy: importing scipy.stats for its Sobol
+    generator alone costs about a second, more than the whole search.
+    """
+    i = np.arange(1, n + 1)
+    out = np.empty((n, k))
+    for d in range(k):
+        b = _PRIMES[d]
+        f, x, j = 1.0, np.zeros(n), i.copy()
+        while np.any(j > 0):
+            f /= b
+            x += f * (j % b)
+            j //= b
+        out[:, d] = x
+    return out
+
+
 def _candidates(lo: np.ndarray, hi: np.ndarray, samples: int, seed: int) -> np.ndarray:
-    """Corners, centre, face centres and a scrambled Sobol cover of the box [lo, hi] (k dims)."""
+    """Corners, centre, face centres and a Halton cover of the box [lo, hi] (k dims)."""
     k = lo.size
     corners = np.array(np.meshgrid(*[[0.0, 1.0]] * k, indexing="ij")).reshape(k, -1).T
     centre = np.full((1, k), 0.5)
     faces = np.repeat(centre, 2 * k, axis=0)
     for i in range(k):
         faces[2 * i, i], faces[2 * i + 1, i] = 0.0, 1.0
-    from scipy.stats import qmc
-
-    m = max(1, int(np.ceil(np.log2(max(samples, 2)))))
-    sobol = qmc.Sobol(d=k, scramble=True, seed=np.random.default_rng(seed)).random_base2(m)
+    sobol = _halton(samples, k)
     u = np.vstack([corners, centre, faces, sobol])
     return lo + u * (hi - lo)
 
 
-def _refine(chain: _Chain, x0: np.ndarray, lo: np.ndarray, hi: np.ndarray, sign: float):
-    """Bounded local optimum of sign·length from x0 (L-BFGS-B, vectorised central-difference gradient)."""
-    from scipy.optimize import minimize
+def _zoom(chain: _Chain, starts: np.ndarray, lo: np.ndarray, hi: np.ndarray, signs: np.ndarray,
+          rng: np.random.Generator, *, iters: int, n: int, shrink: float):
+    """Shrinking random-box search from each start, all starts in one vectorised batch per iteration.
 
-    k = x0.size
-    eye = np.eye(k) * _FD_STEP
+    Around each incumbent a box of half-width w (a quarter of the range at first, times `shrink`
+    per iteration) is sampled and *clipped* to the joint ranges, so points land exactly on faces
+    and corners where bound-constrained extremes live.  After `iters` iterations w is
+    0.25·shrink^iters of the range (8e-7 for the defaults): interior extremes are then exact to
+    O(w²) and face extremes are reached exactly.  (L-BFGS-B did the same job 10x slower here,
+    dominated by per-call overhead at this problem size.)
+    """
+    s, k = starts.shape
+    xb = starts.copy()
+    lb = signs * chain.lengths(xb)
+    w = 0.25 * (hi - lo)
+    for _ in range(iters):
+        X = np.clip(xb[:, None, :] + (2 * rng.random((s, n, k)) - 1) * w, lo, hi)
+        L = signs[:, None] * chain.lengths(X.reshape(-1, k)).reshape(s, n)
+        i = np.argmin(L, axis=1)
+        better = L[np.arange(s), i] < lb
+        xb[better] = X[better, i[better]]
+        lb[better] = L[better, i[better]]
+        w = w * shrink
+    return xb, signs * lb
 
-    def fun(x):
-        # the stencil may leave the box by one step (1e-6 rad): the kinematics is defined there
-        batch = np.vstack([x[None, :], x + eye, x - eye])
-        L = sign * chain.lengths(batch)
-        return L[0], (L[1:k + 1] - L[k + 1:]) / (2 * _FD_STEP)
 
-    res = minimize(fun, x0, jac=True, method="L-BFGS-B", bounds=list(zip(lo, hi)),
-                   options={"ftol": 1e-15, "gtol": 1e-13, "maxiter": 200})
-    x = np.clip(res.x, lo, hi)
-    return x, float(chain.lengths(x[None, :])[0])
-
-
-def muscle_length_range(model, muscle, *, samples: int = 4096, starts: int = 4, seed: int = 0,
-                        margin: float = 1e-9) -> LengthRange:
+def muscle_length_range(model, muscle, *, samples: int = 1024, starts: int = 3, seed: int = 0,
+                        margin: float = 1e-9, iters: int = 12, zoom_samples: int = 64,
+                        shrink: float = 0.3) -> LengthRange:
     """Length range (mm) of one muscle over the box of the joint ranges it spans (see the module docstring)."""
     chain = _Chain(model, muscle)
     if not chain.dof_names:
@@ -190,16 +216,16 @@ def muscle_length_range(model, muscle, *, samples: int = 4096, starts: int = 4, 
     lo, hi = rng[:, 0].copy(), rng[:, 1].copy()
     X = _candidates(lo, hi, samples, seed)
     L = chain.lengths(X)
-    best = {}
-    for sign, key in ((1.0, "min"), (-1.0, "max")):
-        order = np.argsort(sign * L, kind="stable")[:starts]
-        xb, lb = X[order[0]], float(L[order[0]])
-        for i in order:
-            x, l = _refine(chain, X[i], lo, hi, sign)
-            if sign * l < sign * lb:
-                xb, lb = x, l
-        best[key] = (xb, lb)
-    (xmin, lmin), (xmax, lmax) = best["min"], best["max"]
+    lo_idx = np.argsort(L, kind="stable")[:starts]
+    hi_idx = np.argsort(-L, kind="stable")[:starts]
+    signs = np.concatenate([np.ones(len(lo_idx)), -np.ones(len(hi_idx))])
+    xs, ls = _zoom(chain, X[np.concatenate([lo_idx, hi_idx])], lo, hi, signs, np.random.default_rng(seed),
+                   iters=iters, n=zoom_samples, shrink=shrink)
+    nlo = len(lo_idx)
+    imin = int(np.argmin(ls[:nlo]))
+    imax = nlo + int(np.argmax(ls[nlo:]))
+    lmin, lmax = float(min(ls[imin], L.min())), float(max(ls[imax], L.max()))
+    xmin, xmax = xs[imin], xs[imax]
     lmin -= margin * abs(lmin)
     lmax += margin * abs(lmax)
     return LengthRange(muscle=muscle.name, min=lmin, max=lmax, dofs=chain.dof_names,
