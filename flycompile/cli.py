@@ -100,13 +100,9 @@ def cmd_list(args) -> int:
 def cmd_import_osim(args) -> int:
     from .importers.osim import import_osim_to_file
 
-    units = None
-    if args.units:
-        parts = args.units.split(",")
-        if len(parts) != 3:
-            raise FlycompileError(f"--units wants LENGTH,MASS,TIME (e.g. mm,g,s), got '{args.units}'")
-        units = tuple(parts)
-    warnings = import_osim_to_file(args.model, args.output, keep=args.keep, units=units)
+    # the importer parses and checks --units itself (e.g. "mm,g,s"), naming the valid choices
+    mesh_search = [Path(args.model).resolve().parent / "meshes", Path(args.model).resolve().parent.parent / "meshes" / "stl"]
+    warnings = import_osim_to_file(args.model, args.output, keep=args.keep, units=args.units, mesh_search=mesh_search)
     for w in warnings:
         print(f"warning: {w}", file=sys.stderr)
     print(f"wrote {args.output}")
