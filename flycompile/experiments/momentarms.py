@@ -1,0 +1,649 @@
+"""The `momentarms` experiment: each muscle's moment arm about each DoF over the DoF's range, in MuJoCo and OpenSim.
+
+Owns the sweep protocol, the comparison of the two engines, the sign table (declared actions
+and literature roles against the model) and the experiment's files.  The engine-level
+evaluation lives in :mod:`flycompile.momentarm`.
+
+Protocols (``protocols``):
+
+* ``mid`` — each DoF swept from its minimum to its maximum (``points`` evenly spaced poses)
+  with every other DoF at mid-range, the protocol of the paper's Fig. 3D (Özdil, Ning et al.
+  2025);
+* ``default`` — the same sweep with the other DoFs at the Model's default pose.
+
+Engines: MuJoCo, from ``ten_J`` of the MJCF the ``mjcf`` backend compiles (sign flipped to
+OpenSim's convention r = −∂L/∂q); OpenSim (``Muscle.computeMomentArm``) on the ``.osim`` the
+``osim`` backend compiles, when ``opensim`` is installed (``include_opensim``: ``auto`` uses it
+if importable, ``true`` requires it, ``false`` skips it).  Both compiled models are written to
+``<outdir>/model/``.
+
+Files (results folder): ``moment_arms.csv`` (long format: protocol, dof, angle [rad], muscle,
+moment_arm_mujoco, moment_arm_opensim [mm]; every muscle × DoF, non-spanned pairs included,
+where both engines give ~0), ``summary.csv`` (per protocol × DoF × spanning muscle: min / max /
+mean, sign, sign changes and zero crossings, max |MuJoCo − OpenSim|), ``sign_table.csv``
+(per declared action: literature role, declared DoF and sign, model sign per protocol, where
+it is opposite, verdict), ``summary.md`` (both tables, markdown), ``moment_arms_<protocol>.png``
+(one panel per DoF; muscles coloured by group, MuJoCo solid, OpenSim dashed), and
+``summary.json`` (written by the Experiment base: max |MuJoCo − OpenSim|, counts, timings).
+
+Literature roles: the table of ../shared/data/README.md (Miller numbering; roles from Soler et
+al. 2004 and Azevedo et al. 2024), copied verbatim into :data:`LITERATURE_ROLES`.  A declared
+action *agrees with the literature* when its role names one of the role words of the
+literature entry and its direction matches the DoF's named positive direction (``Dof.positive``:
+a negative action about a DoF whose positive direction is ``remotion`` is ``promotion``).  A
+muscle *matches its literature role* when, in addition, the model's moment arm has the declared
+sign over the whole swept range in every protocol run.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+import re
+import time
+from pathlib import Path
+from types import MappingProxyType
+from typing import Literal, Union
+
+import numpy as np
+from pydantic import Field, field_validator
+
+from ..errors import FlycompileError
+from ..io import atomic_write_bytes, atomic_write_text
+from .base import Experiment, ExperimentConfig
+
+# ../shared/data/README.md, "Muscle groups (Miller numbering; roles from Soler et al. 2004, Azevedo et al. 2024)",
+# verbatim; the names are those of flymimic_best_combined.osim (Özdil, Ning et al. 2025) and the bundled foreleg.
+LITERATURE_ROLES = MappingProxyType({
+    "LFC_tergopleural_promotor_a": "coxa promotion (swing)",
+    "LFC_tergopleural_promotor_b": "coxa promotion (swing)",
+    "LFC_pleural_promotor": "coxa promotion (swing)",
+    "LFC_pleural_remotor_and_abductor": "coxa remotion and abduction (stance onset)",
+    "LFC_sternal_anterior_rotator": "coxa rotation",
+    "LFC_sternal_posterior_rotator": "coxa remotion/rotation (stance)",
+    "LFC_sternal_adductor": "coxa adduction",
+    "LFF_trochanter_flexor_a": "trochanter flexion",
+    "LFF_trochanter_flexor_b": "trochanter flexion",
+    "LFF_accesory_trochanter_flexor": "trochanter flexion",
+    "LFF_sterno-tergo-trochanter_extensor_a": "trochanter extension",
+    "LFF_sterno-tergo-trochanter_extensor_b": "trochanter extension",
+    "LFF_trochanter_extensor": "trochanter extension",
+    "LFTibia_flex_93434": "tibia flexion",
+    "LFTibia_extensor_93932": "tibia extension",
+})
+
+# Directions of motion and their opposites (a DoF's negative direction is the opposite of its named positive one).
+_OPPOSITE = MappingProxyType({
+    "promotion": "remotion", "remotion": "promotion",
+    "abduction": "adduction", "adduction": "abduction",
+    "flexion": "extension", "extension": "flexion",
+    "anterior rotation": "posterior rotation", "posterior rotation": "anterior rotation",
+    "medial rotation": "lateral rotation", "lateral rotation": "medial rotation",
+    "pronation": "supination", "supination": "pronation",
+    "elevation": "depression", "depression": "elevation",
+})
+_ROLE_WORDS = ("promotion", "remotion", "abduction", "adduction", "rotation", "flexion", "extension",
+               "pronation", "supination", "elevation", "depression")
+_SEGMENTS = ("coxa", "trochanter", "femur", "tibia", "tarsus", "leg")
+
+PROTOCOLS = ("mid", "default")
+PROTOCOL_TEXT = MappingProxyType({
+    "mid": "other DoFs at mid-range (Fig. 3D protocol)",
+    "default": "other DoFs at the default pose",
+})
+
+
+class MomentArmsConfig(ExperimentConfig):
+    points: int = Field(default=41, ge=3, le=100001,
+                        description="poses per sweep: each DoF from its minimum to its maximum, evenly spaced")
+    protocols: tuple[Literal["mid", "default"], ...] = Field(
+        default=PROTOCOLS, min_length=1,
+        description="where the other DoFs sit during a sweep: 'mid' (mid-range, the paper's Fig. 3D) and/or "
+                    "'default' (the default pose)")
+    include_opensim: Union[Literal["auto"], bool] = Field(
+        default="auto", description="compute OpenSim moment arms too: auto (if opensim is importable) | true | false")
+    plot: bool = Field(default=True, description="write moment_arms_<protocol>.png")
+
+    @field_validator("include_opensim", mode="before")
+    @classmethod
+    def _include_opensim(cls, v):
+        if isinstance(v, str) and v.strip().lower() in ("auto", "true", "false"):
+            v = v.strip().lower()
+            return "auto" if v == "auto" else v == "true"
+        if isinstance(v, bool) or v == "auto":
+            return v
+        raise ValueError(f"must be auto, true or false, got {v!r}")
+
+    @field_validator("protocols", mode="before")
+    @classmethod
+    def _protocols(cls, v):
+        if isinstance(v, str):  # `--set protocols=mid,default`
+            v = [p.strip() for p in v.split(",") if p.strip()]
+        out = []
+        for p in v:
+            if p not in out:
+                out.append(p)
+        return tuple(out)
+
+
+# ----------------------------------------------------------------------------- helpers
+
+
+def _f(x) -> str:
+    """A float for CSV: repr (shortest round-trip form, so same Model → same bytes); NaN → empty."""
+    x = float(x)
+    if math.isnan(x):
+        return ""
+    return repr(0.0 if x == 0.0 else x)
+
+
+def _sign_label(r: np.ndarray) -> str:
+    if np.all(r > 0):
+        return "+"
+    if np.all(r < 0):
+        return "-"
+    return "mixed"
+
+
+def _sign_changes(r: np.ndarray) -> int:
+    s = np.sign(r)
+    s = s[s != 0]
+    return int(np.count_nonzero(s[1:] != s[:-1]))
+
+
+def _norm_role(text: str) -> str:
+    """'trochanter flexion' → 'flexion', 'femur adduction' → 'adduction' (the segment is implied by the DoF)."""
+    t = text.strip().lower()
+    for seg in _SEGMENTS:
+        if t.startswith(seg + " "):
+            t = t[len(seg) + 1:]
+    return t
+
+
+def _role_words(text: str) -> set[str]:
+    return {w for w in _ROLE_WORDS if re.search(rf"\b{w}\b", text.lower())}
+
+
+def literature_check(model, muscle: str, dof: str, direction: int, role: str) -> dict:
+    """How one declared action relates to the literature role and to the DoF's named positive direction."""
+    lit = LITERATURE_ROLES.get(muscle, "")
+    words = _role_words(_norm_role(role))
+    role_agrees = "n/a" if not lit else ("yes" if words and words <= _role_words(lit) else "no")
+    pos = _norm_role(model.dof(dof).positive)
+    named = pos if direction > 0 else _OPPOSITE.get(pos, "")
+    if not pos or not role:
+        naming = "n/a"
+    else:
+        naming = "yes" if named and _norm_role(role) == named else "no"
+    return {"literature_role": lit, "role_agrees_literature": role_agrees, "dof_positive": model.dof(dof).positive,
+            "direction_named": named, "direction_naming_agrees": naming}
+
+
+# ----------------------------------------------------------------------------- the experiment
+
+
+class MomentArms(Experiment):
+    """Moment arms of every muscle about every DoF over the DoF's range (MuJoCo, and OpenSim when installed)."""
+
+    name = "momentarms"
+    Config = MomentArmsConfig
+    needs = ("mjcf", "osim")
+
+    def _run(self, model, config: MomentArmsConfig, rng, outdir: Path) -> dict:
+        return run_momentarms(model, config, outdir)
+
+
+def _use_opensim(setting) -> tuple[bool, str]:
+    if setting is False:
+        return False, "disabled (include_opensim=false)"
+    try:
+        import opensim  # noqa: F401 - only probing whether it is installed
+    except ImportError:
+        if setting is True:
+            raise FlycompileError("momentarms: include_opensim=true but opensim is not installed "
+                                  "(pip install opensim, or set include_opensim=auto|false)") from None
+        return False, "opensim is not installed"
+    return True, f"OpenSim {opensim.__version__}"
+
+
+def _compile(model, outdir: Path):
+    """Compile with both backends into <outdir>/model/; the MjModel and the .osim path."""
+    import mujoco
+
+    from .. import compile_model
+
+    mdir = outdir / "model"
+    mj_main = compile_model(model, "mjcf").write(mdir)[0]
+    osim_main = compile_model(model, "osim").write(mdir)[0]
+    try:
+        m = mujoco.MjModel.from_xml_path(str(mj_main))
+    except ValueError as e:  # MuJoCo reports compile errors as ValueError
+        raise FlycompileError(f"MuJoCo could not load the compiled model {mj_main}: {e}") from None
+    return m, mj_main, osim_main
+
+
+def sweep_poses(model, protocols, points: int):
+    """Poses of every sweep: (q (n_pose, n_dof), [(protocol, dof index, slice of q)])."""
+    rng_ = model.q_range()
+    lo, hi = rng_[:, 0], rng_[:, 1]
+    bases = {"mid": (lo + hi) / 2, "default": model.default_q()}
+    blocks, meta = [], []
+    k = 0
+    for p in protocols:
+        for j in range(len(model.dofs)):
+            q = np.tile(bases[p], (points, 1))
+            q[:, j] = np.linspace(lo[j], hi[j], points)
+            blocks.append(q)
+            meta.append((p, j, slice(k, k + points)))
+            k += points
+    return np.concatenate(blocks), meta
+
+
+def _moment_arm_fn(mj, base_q, j: int, i: int):
+    """r_i(q_j) with the other DoFs at base_q (MuJoCo)."""
+    def f(v):
+        q = base_q.copy()
+        q[j] = v
+        return float(mj.moment_arms(q[None])[0, i, j])
+    return f
+
+
+def _zero_crossings(f, x: np.ndarray, r: np.ndarray) -> list[float]:
+    """Angles (rad) where r changes sign between samples, refined by Brent's method on f (a crossing pair
+    between two samples is not seen: the sweep resolution bounds what is found)."""
+    from scipy.optimize import brentq
+
+    out = []
+    for k in range(len(x)):
+        if r[k] == 0.0:
+            out.append(float(x[k]))
+        elif k + 1 < len(x) and r[k] * r[k + 1] < 0:
+            out.append(float(brentq(f, x[k], x[k + 1], xtol=1e-12, rtol=1e-12)))
+    return out
+
+
+def _opposite_intervals(f, lo: float, hi: float, crossings: list[float], s: int) -> list[tuple[float, float]]:
+    """Sub-intervals of [lo, hi], bounded by the zero crossings, on which s·r ≤ 0."""
+    edges = [lo] + [c for c in crossings if lo < c < hi] + [hi]
+    out = []
+    for a, b in zip(edges[:-1], edges[1:]):
+        if not s * f(0.5 * (a + b)) > 0:
+            if out and out[-1][1] == a:
+                out[-1] = (out[-1][0], b)
+            else:
+                out.append((a, b))
+    return out
+
+
+def run_momentarms(model, config: MomentArmsConfig, outdir: Path) -> dict:
+    from ..momentarm import MujocoMomentArms, OpenSimMomentArms, antagonist_pairs, declared_actions, span_matrix
+
+    if not model.muscles:
+        raise FlycompileError(f"momentarms: model '{model.name}' has no muscles")
+    if not model.dofs:
+        raise FlycompileError(f"momentarms: model '{model.name}' has no DoFs")
+    outdir = Path(outdir)
+    use_os, os_note = _use_opensim(config.include_opensim)
+    timings = {}
+
+    t0 = time.perf_counter()
+    m, mj_main, osim_main = _compile(model, outdir)
+    timings["compile_s"] = time.perf_counter() - t0
+
+    Q, meta = sweep_poses(model, config.protocols, config.points)
+    dofs, muscles = model.dof_names, model.muscle_names
+    n_m = len(muscles)
+
+    t0 = time.perf_counter()
+    mj = MujocoMomentArms(model, mjmodel=m)
+    _, R_mj = mj.evaluate(Q)
+    timings["mujoco_s"] = time.perf_counter() - t0
+
+    R_os = np.full_like(R_mj, np.nan)
+    if use_os:
+        from tqdm import tqdm
+
+        t0 = time.perf_counter()
+        osm = OpenSimMomentArms(osim_main, dofs=dofs, muscles=muscles)
+        about = [None] * len(Q)
+        for _, j, sl in meta:
+            for k in range(sl.start, sl.stop):
+                about[k] = [dofs[j]]
+        with tqdm(total=len(Q), desc="OpenSim moment arms", unit="pose", leave=False) as bar:
+            _, R_os = osm.evaluate(Q, about=about, progress=bar.update)
+        timings["opensim_s"] = time.perf_counter() - t0
+
+    span = span_matrix(model)
+
+    # ---- long CSV
+    lines = ["protocol,dof,angle,muscle,moment_arm_mujoco,moment_arm_opensim"]
+    for p, j, sl in meta:
+        for k in range(sl.start, sl.stop):
+            a = _f(Q[k, j])
+            for i in range(n_m):
+                lines.append(f"{p},{dofs[j]},{a},{muscles[i]},{_f(R_mj[k, i, j])},{_f(R_os[k, i, j])}")
+    atomic_write_text(outdir / "moment_arms.csv", "\n".join(lines) + "\n")
+
+    # ---- per protocol × DoF × spanning muscle
+    declared = {(mu, d): s for mu, d, s in declared_actions(model)}
+    stats = []
+    max_diff = {"value_mm": 0.0 if use_os else None, "protocol": "", "dof": "", "muscle": "", "angle": None}
+    for p, j, sl in meta:
+        x = Q[sl, j]
+        for i in range(n_m):
+            r, ro = R_mj[sl, i, j], R_os[sl, i, j]
+            diff = float(np.max(np.abs(r - ro))) if use_os else float("nan")
+            if use_os and diff > max_diff["value_mm"]:
+                kk = int(np.argmax(np.abs(r - ro)))
+                max_diff.update(value_mm=diff, protocol=p, dof=dofs[j], muscle=muscles[i], angle=float(x[kk]))
+            if not span[i, j]:
+                continue
+            s = declared.get((muscles[i], dofs[j]), 0)
+            f = _moment_arm_fn(mj, Q[sl.start].copy(), j, i)
+            zc = _zero_crossings(f, x, r)
+            opp = _opposite_intervals(f, float(x[0]), float(x[-1]), zc, s) if s else []
+            stats.append({
+                "protocol": p, "dof": dofs[j], "muscle": muscles[i], "group": model.muscle(muscles[i]).group,
+                "min": float(r.min()), "max": float(r.max()), "mean": float(r.mean()),
+                "sign": _sign_label(r), "sign_changes": _sign_changes(r),
+                "zero_crossings": zc,
+                "sign_opensim": _sign_label(ro) if use_os else "",
+                "max_abs_diff_opensim": diff,
+                "declared": {1: "positive", -1: "negative", 0: ""}[s],
+                "matches_declared": "" if not s else ("no" if opp or not np.all(s * r > 0) else "yes"),
+                "frac_declared": float(np.mean(s * r > 0)) if s else float("nan"),
+                "opposite_on": opp,
+            })
+    _write_summary_csv(outdir / "summary.csv", stats)
+
+    # ---- sign table: one row per declared action
+    by_key = {(st["protocol"], st["dof"], st["muscle"]): st for st in stats}
+    di = {n: j for j, n in enumerate(dofs)}
+    mj_def = mj.moment_arms(model.default_q()[None])[0]
+    os_def = None
+    if use_os:
+        os_def = OpenSimMomentArms(osim_main, dofs=dofs, muscles=muscles).moment_arms(model.default_q()[None])[0]
+    table = []
+    for mus in model.muscles:
+        if not mus.actions:
+            table.append({"muscle": mus.name, "group": mus.group, "literature_role": LITERATURE_ROLES.get(mus.name, ""),
+                          "dof": "", "declared_direction": "", "declared_role": "", "verdict": "no declared action"})
+            continue
+        for a in mus.actions:
+            s = int(a.direction)
+            i, j = muscles.index(mus.name), di[a.dof]
+            row = {"muscle": mus.name, "group": mus.group, "dof": a.dof,
+                   "declared_direction": "positive" if s > 0 else "negative", "declared_role": a.role}
+            row.update(literature_check(model, mus.name, a.dof, s, a.role))
+            row["moment_arm_default_mujoco"] = float(mj_def[i, j])
+            row["moment_arm_default_opensim"] = float(os_def[i, j]) if os_def is not None else float("nan")
+            ok_all = s * mj_def[i, j] > 0
+            flips = []
+            for p in config.protocols:
+                st = by_key[(p, a.dof, mus.name)]
+                row[f"sign_{p}"] = st["sign"]
+                row[f"frac_declared_{p}"] = st["frac_declared"]
+                row[f"opposite_on_{p}"] = st["opposite_on"]
+                row[f"zero_crossings_{p}"] = st["zero_crossings"]
+                if use_os:
+                    row[f"opensim_agrees_{p}"] = "yes" if st["sign_opensim"] == st["sign"] else "no"
+                if st["matches_declared"] != "yes":
+                    flips.append(p)
+            lit_ok = (row["role_agrees_literature"] in ("yes", "n/a")
+                      and row["direction_naming_agrees"] in ("yes", "n/a"))
+            if not ok_all:
+                verdict = "disagrees: opposite sign at the default pose"
+            elif flips:
+                verdict = "flips over the range (" + ", ".join(flips) + ")"
+            else:
+                verdict = "matches"
+            if not lit_ok:
+                verdict += "; declared action does not match the literature role"
+            row["verdict"] = verdict
+            table.append(row)
+    _write_sign_table_csv(outdir / "sign_table.csv", table, config.protocols, use_os)
+
+    # ---- antagonist pairs (flexor/extensor etc.): opposite signs over each sweep of their DoF
+    pairs = []
+    for a_, b_, d in antagonist_pairs(model):
+        ia, ib, j = muscles.index(a_), muscles.index(b_), di[d]
+        row = {"positive": a_, "negative": b_, "dof": d}
+        for p, jj, sl in meta:
+            if jj == j:
+                ok = R_mj[sl, ia, j] * R_mj[sl, ib, j] < 0
+                row[f"frac_opposite_{p}"] = float(np.mean(ok))
+        pairs.append(row)
+
+    # ---- markdown
+    atomic_write_text(outdir / "summary.md", _markdown(model, config, stats, table, pairs, max_diff, use_os, os_note))
+
+    # ---- plots
+    plots = []
+    if config.plot:
+        for p in config.protocols:
+            path = outdir / f"moment_arms_{p}.png"
+            plot_sweeps(model, Q, meta, R_mj, R_os if use_os else None, span, p, path)
+            plots.append(path.name)
+
+    # literature role words no declared action covers (e.g. a 'remotion and abduction' muscle declaring one)
+    undeclared = {}
+    for mus in model.muscles:
+        lit_words = _role_words(LITERATURE_ROLES.get(mus.name, ""))
+        have = set().union(*(_role_words(_norm_role(a.role)) for a in mus.actions)) if mus.actions else set()
+        if lit_words - have:
+            undeclared[mus.name] = sorted(lit_words - have)
+
+    n_act = sum(1 for t in table if t["dof"])
+    matches = [f"{t['muscle']}@{t['dof']}" for t in table if t.get("verdict") == "matches"]
+    not_matching = {f"{t['muscle']}@{t['dof']}": t["verdict"] for t in table if t["dof"] and t["verdict"] != "matches"}
+    import mujoco
+
+    return {
+        "protocols": {p: PROTOCOL_TEXT[p] for p in config.protocols},
+        "points_per_sweep": config.points,
+        "units": {"angle": "rad", "moment_arm": "mm", "convention": "OpenSim: r = -dL/dq"},
+        "engines": {
+            "mujoco": f"MuJoCo {mujoco.__version__}",
+            "opensim": os_note if use_os else f"skipped: {os_note}",
+        },
+        "compiled": {"mjcf": str(mj_main.relative_to(outdir)), "osim": str(osim_main.relative_to(outdir))},
+        "max_abs_diff_mujoco_opensim_mm": max_diff["value_mm"],
+        "max_abs_diff_at": ({k: max_diff[k] for k in ("protocol", "dof", "muscle", "angle")} if use_os else None),
+        "declared_actions": n_act,
+        "declared_actions_matching": len(matches),
+        "declared_actions_not_matching": not_matching,
+        "literature_roles_not_declared": undeclared,
+        "antagonist_pairs": pairs,
+        "sign_table": [{k: t[k] for k in ("muscle", "dof", "declared_direction", "declared_role", "literature_role",
+                                            "verdict") if k in t} for t in table],
+        "timings_s": {k: round(v, 4) for k, v in timings.items()},
+        "files": ["moment_arms.csv", "summary.csv", "sign_table.csv", "summary.md", *plots],
+    }
+
+
+# ----------------------------------------------------------------------------- writers
+
+
+def _intervals(iv) -> str:
+    return " ".join(f"[{_f(a)};{_f(b)}]" for a, b in iv)
+
+
+def _write_summary_csv(path: Path, stats: list[dict]) -> None:
+    cols = ["protocol", "dof", "muscle", "group", "min", "max", "mean", "sign", "sign_changes", "zero_crossings",
+            "sign_opensim", "max_abs_diff_opensim", "declared", "matches_declared", "frac_declared", "opposite_on"]
+    lines = [",".join(cols)]
+    for st in stats:
+        vals = []
+        for c in cols:
+            v = st[c]
+            if c == "zero_crossings":
+                v = " ".join(_f(z) for z in v)
+            elif c == "opposite_on":
+                v = _intervals(v)
+            elif isinstance(v, float):
+                v = _f(v)
+            vals.append(str(v))
+        lines.append(",".join(vals))
+    atomic_write_text(path, "\n".join(lines) + "\n")
+
+
+def _write_sign_table_csv(path: Path, table: list[dict], protocols, use_os: bool) -> None:
+    cols = ["muscle", "group", "literature_role", "dof", "declared_direction", "declared_role", "dof_positive",
+            "direction_named", "role_agrees_literature", "direction_naming_agrees", "moment_arm_default_mujoco",
+            "moment_arm_default_opensim"]
+    for p in protocols:
+        cols += [f"sign_{p}", f"frac_declared_{p}", f"opposite_on_{p}", f"zero_crossings_{p}"]
+        if use_os:
+            cols.append(f"opensim_agrees_{p}")
+    cols.append("verdict")
+    lines = [",".join(cols)]
+    for t in table:
+        vals = []
+        for c in cols:
+            v = t.get(c, "")
+            if c.startswith("opposite_on_"):
+                v = _intervals(v)
+            elif c.startswith("zero_crossings_"):
+                v = " ".join(_f(z) for z in v)
+            elif isinstance(v, float):
+                v = _f(v)
+            v = str(v)
+            if "," in v or '"' in v:
+                v = '"' + v.replace('"', '""') + '"'
+            vals.append(v)
+        lines.append(",".join(vals))
+    atomic_write_text(path, "\n".join(lines) + "\n")
+
+
+def _um(x: float) -> str:
+    return "" if math.isnan(x) else f"{x * 1000:+.1f}"
+
+
+def _deg_iv(iv) -> str:
+    return ", ".join(f"{math.degrees(a):.1f}..{math.degrees(b):.1f}°" for a, b in iv)
+
+
+def _markdown(model, config, stats, table, pairs, max_diff, use_os, os_note) -> str:
+    out = [f"# Moment arms: {model.name}", ""]
+    out.append(f"Moment arm r = −∂L/∂q (OpenSim's convention), in µm; each DoF swept over its range in "
+               f"{config.points} evenly spaced poses. Protocols: "
+               + "; ".join(f"`{p}` = {PROTOCOL_TEXT[p]}" for p in config.protocols) + ".")
+    if use_os:
+        md = max_diff
+        out.append(f"Engines: MuJoCo (ten_J of the compiled MJCF) and {os_note} "
+                   "(computeMomentArm on the compiled .osim); "
+                   f"max |MuJoCo − OpenSim| = {md['value_mm']:.3g} mm ({md['muscle']} about {md['dof']}, "
+                   f"protocol {md['protocol']}).")
+    else:
+        out.append(f"Engine: MuJoCo (ten_J of the compiled MJCF); OpenSim skipped ({os_note}).")
+    out += ["", "## Sign table (declared actions vs literature roles and the model)", ""]
+    out.append("Literature role: ../shared/data/README.md (Soler et al. 2004; Azevedo et al. 2024). "
+               "`sign` per protocol: + / − over the whole range, or mixed; *opposite on*: where the sign is "
+               "not the declared one (bounded by zero crossings refined with Brent's method).")
+    out.append("")
+    head = ["MTU", "literature role", "declared", "DoF +", "lit. agrees", "r at default (µm)"]
+    for p in config.protocols:
+        head += [f"sign ({p})", f"opposite on ({p})"]
+    head.append("verdict")
+    out.append("| " + " | ".join(head) + " |")
+    out.append("|" + "---|" * len(head))
+    for t in table:
+        if not t["dof"]:
+            out.append("| " + " | ".join([t["muscle"], t["literature_role"], "—", "", "", ""]
+                                         + ["", ""] * len(config.protocols) + [t["verdict"]]) + " |")
+            continue
+        sgn = "+" if t["declared_direction"] == "positive" else "−"
+        agrees = t["role_agrees_literature"] in ("yes", "n/a") and t["direction_naming_agrees"] in ("yes", "n/a")
+        lit = "yes" if agrees else f"no (role {t['role_agrees_literature']}, naming {t['direction_naming_agrees']})"
+        row = [t["muscle"], t["literature_role"] or "—", f"{t['dof']} {sgn} ({t['declared_role']})", t["dof_positive"],
+               lit, _um(t["moment_arm_default_mujoco"])]
+        for p in config.protocols:
+            row += [t[f"sign_{p}"].replace("-", "−"), _deg_iv(t[f"opposite_on_{p}"])]
+        row.append(t["verdict"])
+        out.append("| " + " | ".join(row) + " |")
+    if pairs:
+        out += ["", "## Antagonist pairs (declared opposite actions about the same DoF)", ""]
+        head = ["positive", "negative", "DoF"] + [f"opposite signs ({p})" for p in config.protocols]
+        out.append("| " + " | ".join(head) + " |")
+        out.append("|" + "---|" * len(head))
+        for pr in pairs:
+            fr = [f"{100 * pr[f'frac_opposite_{p}']:.0f} %" for p in config.protocols]
+            out.append("| " + " | ".join([pr["positive"], pr["negative"], pr["dof"]] + fr) + " |")
+    out += ["", "## Magnitudes (spanning MTU × DoF)", ""]
+    head = ["protocol", "DoF", "MTU", "min (µm)", "max (µm)", "mean (µm)", "sign", "changes", "zero crossings (°)"]
+    if use_os:
+        head.append("max |Δ OpenSim| (µm)")
+    out.append("| " + " | ".join(head) + " |")
+    out.append("|" + "---|" * len(head))
+    for st in stats:
+        row = [st["protocol"], st["dof"], st["muscle"], _um(st["min"]), _um(st["max"]), _um(st["mean"]),
+               st["sign"].replace("-", "−"), str(st["sign_changes"]),
+               ", ".join(f"{math.degrees(z):.1f}" for z in st["zero_crossings"])]
+        if use_os:
+            row.append(f"{st['max_abs_diff_opensim'] * 1000:.2g}")
+        out.append("| " + " | ".join(row) + " |")
+    return "\n".join(out) + "\n"
+
+
+# ----------------------------------------------------------------------------- plot
+
+
+_GROUP_CMAPS = ("Blues", "Oranges", "Greens", "Purples", "Reds", "Greys")
+
+
+def plot_sweeps(model, Q, meta, R_mj, R_os, span, protocol: str, path: Path) -> Path:
+    """One panel per DoF: moment arm (µm) vs angle (°) of every spanning muscle; MuJoCo solid, OpenSim dashed."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    dofs, muscles = model.dof_names, model.muscle_names
+    groups = []
+    for mu in model.muscles:
+        if mu.group not in groups:
+            groups.append(mu.group)
+    colour = {}
+    for g_i, g in enumerate(groups):
+        members = [mu.name for mu in model.muscles if mu.group == g]
+        cmap = plt.get_cmap(_GROUP_CMAPS[g_i % len(_GROUP_CMAPS)])
+        for k, n in enumerate(members):
+            colour[n] = cmap(0.45 + 0.5 * k / max(1, len(members) - 1))
+    n = len(dofs)
+    ncol = min(4, n + 1)
+    nrow = math.ceil((n + 1) / ncol)
+    fig, axes = plt.subplots(nrow, ncol, figsize=(4.2 * ncol, 3.3 * nrow), squeeze=False)
+    handles = {}
+    for p, j, sl in meta:
+        if p != protocol:
+            continue
+        ax = axes.flat[j]
+        x = np.degrees(Q[sl, j])
+        for i, mn in enumerate(muscles):
+            if not span[i, j]:
+                continue
+            (h,) = ax.plot(x, R_mj[sl, i, j] * 1000, color=colour[mn], lw=1.6, label=mn)
+            handles.setdefault(mn, h)
+            if R_os is not None:
+                ax.plot(x, R_os[sl, i, j] * 1000, color=colour[mn], lw=1.2, ls=(0, (4, 3)))
+        ax.axhline(0, color="0.6", lw=0.6)
+        ax.axvline(math.degrees(model.dof(dofs[j]).default), color="0.6", lw=0.6, ls=":")
+        ax.set_title(dofs[j], fontsize=9)
+        ax.set_xlabel("angle (°)", fontsize=8)
+        ax.set_ylabel("moment arm (µm)", fontsize=8)
+        ax.tick_params(labelsize=7)
+    for ax in list(axes.flat)[n:]:
+        ax.axis("off")
+    leg_ax = axes.flat[n]
+    names = [mn for mn in muscles if mn in handles]
+    leg_ax.legend([handles[mn] for mn in names], [f"{model.muscle(mn).group}: {mn}" for mn in names],
+                  loc="center", fontsize=6, frameon=False)
+    eng = "MuJoCo solid, OpenSim dashed" if R_os is not None else "MuJoCo"
+    fig.suptitle(f"{model.name}: moment arms (−∂L/∂q), {PROTOCOL_TEXT[protocol]}; {eng}; dotted: default angle",
+                 fontsize=10)
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110, metadata={"Software": None})
+    plt.close(fig)
+    atomic_write_bytes(path, buf.getvalue())
+    return path
