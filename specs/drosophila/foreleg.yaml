@@ -195,7 +195,8 @@ muscles:
   # promotion = joint_LFCoxa_pitch negative: moment arm -23.1 um at the default pose, -42.3..+49.3 um over the
   #   joint_LFCoxa_pitch range (others at default); sign as declared in 42% of 200 random poses (all DoFs
   #   varied) -> the sign FLIPS over the joint_LFCoxa_pitch range (promotion: opposite for q in [-0.58, 0.18]
-  #   rad, others at default)
+  #   rad, others at default); with the other DoFs at mid-range the sign FLIPS for q in [-0.58, 0.11] rad
+  #   (41-point sweep)
   - name: LFC_tergopleural_promotor_a
     group: ThC
     path:
@@ -217,9 +218,9 @@ muscles:
     ignore_tendon_compliance: true
     actions:
       - {dof: joint_LFCoxa_pitch, direction: negative, role: promotion,
-         source: "Soler et al. 2004; Azevedo et al. 2024 (role); sign checked on the model: agrees at the default pose, flips over the DoF's range"}
+         source: "Soler et al. 2004; Azevedo et al. 2024 (role); sign checked on the model: agrees at the default pose, flips over the DoF's range; flips over the range with the others at mid-range"}
     provenance: {kind: literature,
-      source: "flymimic_best_combined.osim (Özdil, Ning et al. 2025, FlyMimic); model check: the sign FLIPS over the joint_LFCoxa_pitch range (promotion: opposite for q in [-0.58, 0.18] rad, others at default)"}
+      source: "flymimic_best_combined.osim (Özdil, Ning et al. 2025, FlyMimic); model check: the sign FLIPS over the joint_LFCoxa_pitch range (promotion: opposite for q in [-0.58, 0.18] rad, others at default); with the other DoFs at mid-range the sign FLIPS for q in [-0.58, 0.11] rad (41-point sweep)"}
   # Miller 28b, LFC_tergopleural_promotor_b: literature role coxa promotion (swing) (Soler et al. 2004; Azevedo
   #   et al. 2024)
   # model moment arms (-dL/dq, um) at the default pose: Coxa_yaw -7.9, Coxa_pitch -16.9, Coxa_roll +4.6
@@ -431,7 +432,8 @@ muscles:
   # trochanter extension = joint_LFTrochanter_pitch positive: moment arm +29.1 um at the default pose,
   #   -6.0..+29.3 um over the joint_LFTrochanter_pitch range (others at default); sign as declared in 94% of 200
   #   random poses (all DoFs varied) -> the sign FLIPS over the joint_LFTrochanter_pitch range (trochanter
-  #   extension: opposite for q in [-1.32, -1.22] rad, others at default)
+  #   extension: opposite for q in [-1.32, -1.22] rad, others at default); with the other DoFs at mid-range the
+  #   sign FLIPS for q in [-1.32, -1.22] rad (41-point sweep)
   - name: LFF_sterno-tergo-trochanter_extensor_a
     group: CTr
     path:
@@ -453,9 +455,9 @@ muscles:
     ignore_tendon_compliance: true
     actions:
       - {dof: joint_LFTrochanter_pitch, direction: positive, role: "trochanter extension",
-         source: "Soler et al. 2004; Azevedo et al. 2024 (role); sign checked on the model: agrees at the default pose, flips over the DoF's range"}
+         source: "Soler et al. 2004; Azevedo et al. 2024 (role); sign checked on the model: agrees at the default pose, flips over the DoF's range; flips over the range with the others at mid-range"}
     provenance: {kind: literature,
-      source: "flymimic_best_combined.osim (Özdil, Ning et al. 2025, FlyMimic); model check: the sign FLIPS over the joint_LFTrochanter_pitch range (trochanter extension: opposite for q in [-1.32, -1.22] rad, others at default)"}
+      source: "flymimic_best_combined.osim (Özdil, Ning et al. 2025, FlyMimic); model check: the sign FLIPS over the joint_LFTrochanter_pitch range (trochanter extension: opposite for q in [-1.32, -1.22] rad, others at default); with the other DoFs at mid-range the sign FLIPS for q in [-1.32, -1.22] rad (41-point sweep)"}
   # LFF_sterno-tergo-trochanter_extensor_b: literature role trochanter extension (Soler et al. 2004; Azevedo et
   #   al. 2024)
   # model moment arms (-dL/dq, um) at the default pose: Trochanter_yaw -30.5, Trochanter_pitch +30.9,
@@ -491,7 +493,8 @@ muscles:
   #   Trochanter_roll +16.6
   # trochanter flexion = joint_LFTrochanter_pitch negative: moment arm -21.0 um at the default pose, -25.0..-1.6
   #   um over the joint_LFTrochanter_pitch range (others at default); sign as declared in 89% of 200 random
-  #   poses (all DoFs varied) -> agrees over the whole joint_LFTrochanter_pitch range
+  #   poses (all DoFs varied) -> with the other DoFs at mid-range the sign FLIPS for q in [-3.24, -3.04] rad
+  #   (41-point sweep)
   - name: LFF_accesory_trochanter_flexor
     group: CTr
     path:
@@ -511,8 +514,9 @@ muscles:
     ignore_tendon_compliance: true
     actions:
       - {dof: joint_LFTrochanter_pitch, direction: negative, role: "trochanter flexion",
-         source: "Soler et al. 2004; Azevedo et al. 2024 (role); sign checked on the model: agrees over the DoF's range"}
-    provenance: {kind: literature, source: "flymimic_best_combined.osim (Özdil, Ning et al. 2025, FlyMimic)"}
+         source: "Soler et al. 2004; Azevedo et al. 2024 (role); sign checked on the model: agrees over the DoF's range; flips over the range with the others at mid-range"}
+    provenance: {kind: literature,
+      source: "flymimic_best_combined.osim (Özdil, Ning et al. 2025, FlyMimic); model check: with the other DoFs at mid-range the sign FLIPS for q in [-3.24, -3.04] rad (41-point sweep)"}
   # LFF_trochanter_extensor: literature role trochanter extension (Soler et al. 2004; Azevedo et al. 2024)
   # model moment arms (-dL/dq, um) at the default pose: Trochanter_yaw +14.0, Trochanter_pitch +10.2,
   #   Trochanter_roll -14.4
@@ -545,7 +549,8 @@ muscles:
   #   Trochanter_roll +12.6
   # trochanter flexion = joint_LFTrochanter_pitch negative: moment arm -32.3 um at the default pose, -38.7..-2.1
   #   um over the joint_LFTrochanter_pitch range (others at default); sign as declared in 94% of 200 random
-  #   poses (all DoFs varied) -> agrees over the whole joint_LFTrochanter_pitch range
+  #   poses (all DoFs varied) -> with the other DoFs at mid-range the sign FLIPS for q in [-3.24, -3.19] rad
+  #   (41-point sweep)
   - name: LFF_trochanter_flexor_a
     group: CTr
     path:
@@ -565,8 +570,9 @@ muscles:
     ignore_tendon_compliance: true
     actions:
       - {dof: joint_LFTrochanter_pitch, direction: negative, role: "trochanter flexion",
-         source: "Soler et al. 2004; Azevedo et al. 2024 (role); sign checked on the model: agrees over the DoF's range"}
-    provenance: {kind: literature, source: "flymimic_best_combined.osim (Özdil, Ning et al. 2025, FlyMimic)"}
+         source: "Soler et al. 2004; Azevedo et al. 2024 (role); sign checked on the model: agrees over the DoF's range; flips over the range with the others at mid-range"}
+    provenance: {kind: literature,
+      source: "flymimic_best_combined.osim (Özdil, Ning et al. 2025, FlyMimic); model check: with the other DoFs at mid-range the sign FLIPS for q in [-3.24, -3.19] rad (41-point sweep)"}
   # LFTibia_flex_93434: literature role tibia flexion (Soler et al. 2004; Azevedo et al. 2024)
   # model moment arms (-dL/dq, um) at the default pose: Tibia_pitch +15.2
   # tibia flexion = joint_LFTibia_pitch positive: moment arm +15.2 um at the default pose, +5.0..+15.2 um over
@@ -600,7 +606,8 @@ muscles:
   # tibia extension = joint_LFTibia_pitch negative: moment arm -33.2 um at the default pose, -34.9..+12.0 um
   #   over the joint_LFTibia_pitch range (others at default); sign as declared in 94% of 200 random poses (all
   #   DoFs varied) -> the sign FLIPS over the joint_LFTibia_pitch range (tibia extension: opposite for q in
-  #   [0.48, 0.58] rad, others at default)
+  #   [0.48, 0.58] rad, others at default); with the other DoFs at mid-range the sign FLIPS for q in [0.48,
+  #   0.58] rad (41-point sweep)
   - name: LFTibia_extensor_93932
     group: FTi
     path:
@@ -621,9 +628,9 @@ muscles:
     ignore_tendon_compliance: true
     actions:
       - {dof: joint_LFTibia_pitch, direction: negative, role: "tibia extension",
-         source: "Soler et al. 2004; Azevedo et al. 2024 (role); sign checked on the model: agrees at the default pose, flips over the DoF's range"}
+         source: "Soler et al. 2004; Azevedo et al. 2024 (role); sign checked on the model: agrees at the default pose, flips over the DoF's range; flips over the range with the others at mid-range"}
     provenance: {kind: literature,
-      source: "flymimic_best_combined.osim (Özdil, Ning et al. 2025, FlyMimic); model check: the sign FLIPS over the joint_LFTibia_pitch range (tibia extension: opposite for q in [0.48, 0.58] rad, others at default)"}
+      source: "flymimic_best_combined.osim (Özdil, Ning et al. 2025, FlyMimic); model check: the sign FLIPS over the joint_LFTibia_pitch range (tibia extension: opposite for q in [0.48, 0.58] rad, others at default); with the other DoFs at mid-range the sign FLIPS for q in [0.48, 0.58] rad (41-point sweep)"}
 
 # Landmarks for inverse kinematics, named as the 3D keypoints of NeuroMechFly/DeepFly3D (LF_ThC, ...,
 #   LF_Claw).

@@ -174,17 +174,19 @@ class Geometry:
         qm[i] -= H
         return (f(qp) - f(qm)) / (2 * H)
 
-    def along_range(self, i, n=41):
+    def along_range(self, i, n=41, base=None):
         lo, hi = self.m.dofs[i].range
         for x in np.linspace(lo, hi, n):
-            q = self.q0.copy()
+            q = (self.q0 if base is None else base).copy()
             q[i] = x
             yield q
 
     def arms(self, i: int) -> dict:
-        """Moment arms about DoF i of every muscle: {name: (at default, along the range (41,), at random poses (N,))}."""
+        """Moment arms about DoF i of every muscle: {name: (at default, along the range with the others at default (41,),
+        at random poses (N,), along the range with the others at mid-range (41,) -- the paper's Fig. 3D protocol)}."""
         if i not in self._arms:
-            poses = [self.q0] + list(self.along_range(i)) + list(self.Q)
+            mid = self.m.q_range().mean(axis=1)
+            poses = [self.q0] + list(self.along_range(i)) + list(self.Q) + list(self.along_range(i, base=mid))
             r = np.zeros((len(poses), len(self.m.muscles)))
             for k, q in enumerate(poses):
                 qp, qm = q.copy(), q.copy()
@@ -193,7 +195,8 @@ class Geometry:
                 Tp, Tm = body_transforms(self.m, qp), body_transforms(self.m, qm)
                 for n, mu in enumerate(self.m.muscles):
                     r[k, n] = -(path_length(Tp, mu.path) - path_length(Tm, mu.path)) / (2 * H)
-            self._arms[i] = {mu.name: (r[0, n], r[1:42, n], r[42:, n]) for n, mu in enumerate(self.m.muscles)}
+            nq = 42 + len(self.Q)
+            self._arms[i] = {mu.name: (r[0, n], r[1:42, n], r[42:nq, n], r[nq:, n]) for n, mu in enumerate(self.m.muscles)}
         return self._arms[i]
 
 
@@ -247,10 +250,11 @@ def _action(g: Geometry, muscle, role: str) -> tuple[dict, str, str]:
     direction = "positive" if motion == pos else "negative"
     sign = 1 if direction == "positive" else -1
     i = g.idx[dof]
-    r0, rr, rq = g.arms(i)[muscle.name]
+    r0, rr, rq, rmid = g.arms(i)[muscle.name]
     xs = np.linspace(*g.m.dofs[i].range, len(rr))
     frac = float(np.mean(np.sign(rq) == sign))
     wrong = np.sign(rr) != sign
+    wrong_mid = np.sign(rmid) != sign
     um = 1000.0
     detail = (f"{role} = {dof} {direction}: moment arm {fmt(r0 * um)} um at the default pose, "
               f"{fmt(rr.min() * um)}..{fmt(rr.max() * um)} um over the {dof} range (others at default); "
@@ -265,6 +269,12 @@ def _action(g: Geometry, muscle, role: str) -> tuple[dict, str, str]:
     else:
         verdict = ""
         check = "agrees over the DoF's range"
+    if wrong_mid.any():
+        # the paper's Fig. 3D protocol (other DoFs at mid-range) can disagree where the default-pose sweep does not
+        verdict += ("; " if verdict else "") + (
+            f"with the other DoFs at mid-range the sign FLIPS for q in "
+            f"[{xs[wrong_mid].min():.2f}, {xs[wrong_mid].max():.2f}] rad (41-point sweep)")
+        check += "; flips over the range with the others at mid-range"
     act = {"dof": dof, "direction": direction, "role": role, "source": f"{ROLE_SRC}; sign checked on the model: {check}"}
     return act, detail + (f" -> {verdict}" if verdict else f" -> agrees over the whole {dof} range"), verdict
 
