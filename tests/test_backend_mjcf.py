@@ -234,12 +234,15 @@ def test_native_muscle_params_map_millard_lengths():
     p = native_muscle_params(mu, (0.1, 0.3))
     lopt, lts = mu.optimal_fiber_length, mu.tendon_slack_length
     assert p["range"] == pytest.approx(((0.1 - lts) / lopt, (0.3 - lts) / lopt), rel=1e-14)
-    assert p["force"] == mu.max_isometric_force and p["vmax"] == mu.max_contraction_velocity
     assert p["timeconst"] == (mu.activation_time_constant, mu.deactivation_time_constant)
     assert p["lmin"] < 1 < p["lmax"] and p["fpmax"] > 0 and p["fvmax"] > 1
-    # fpmax: MuJoCo's passive force equals 1 at normalised length 1.7, as Millard's default curve
-    b = 0.5 * (1 + p["lmax"])
-    assert p["fpmax"] * (0.5 + (1.7 - b) / (b - 1)) == pytest.approx(1.0)
+    # the curves are fitted to the Millard core (flycompile_mjcf.musclefit, tested in tests/test_musclefit.py):
+    # the shared velocity shape scales vmax (L0 = l_opt without pennation), the force stays near F_max
+    from flycompile_mjcf.musclefit import velocity_shape
+
+    rho, fvmax = velocity_shape()
+    assert p["vmax"] == pytest.approx(rho * mu.max_contraction_velocity, rel=1e-12) and p["fvmax"] == fvmax
+    assert 0.8 < p["force"] / mu.max_isometric_force < 1.25 and "rms" in p["fit"]
     # reachable lengths below the slack length: the map is anchored at l_ts (fibre length 0)
     q = native_muscle_params(mu, (0.5 * lts, 0.3))
     assert q["lengthrange"] == (lts, 0.3) and q["range"][0] == 0.0

@@ -9,7 +9,9 @@ Options read (``CompileOptions``): ``timestep`` (s, default 1e-4), ``mesh_dir`` 
 copied meshes, relative to the main file) and in ``extra``: ``balanceinertia`` (bool, default
 False: a body violating the inertia triangle inequality is an error), ``lengthrange_samples``
 (Sobol samples per muscle, default 4096), ``lengthrange_starts`` (local refinements per
-extreme, default 4), ``lengthrange_seed`` (default 0).
+extreme, default 4), ``lengthrange_seed`` (default 0), ``actuation`` (``"native"``, the default: MuJoCo
+``<muscle>`` actuators fitted to the Millard core; ``"core"``: unit-gain ``<general>`` tendon actuators
+for ``flycompile.actuation.CoreActuation``).
 """
 
 from __future__ import annotations
@@ -35,17 +37,16 @@ class MjcfBackend(Backend):
 
         options = options or CompileOptions()
         extra = options.extra or {}
-        lr_kwargs = dict(samples=int(extra.get("lengthrange_samples", 4096)),
-                         starts=int(extra.get("lengthrange_starts", 4)),
-                         seed=int(extra.get("lengthrange_seed", 0)))
+        # length-range search settings: the defaults of lengthrange.muscle_length_range unless overridden
+        lr_kwargs = {k: int(extra[f"lengthrange_{k}"]) for k in ("samples", "starts", "seed") if f"lengthrange_{k}" in extra}
         ranges = length_ranges(model, **lr_kwargs)
-        note = ("lengthrange: computed by flycompile (corners + scrambled Sobol({samples}) over the spanned "
-                "joint ranges, L-BFGS-B refinement of the {starts} best, widened by 1e-9 relative); "
+        note = ("lengthrange: computed by flycompile (corners, face centres and a Halton cover of the spanned "
+                "joint ranges, then a shrinking-box search clipped to the ranges; widened by 1e-9 relative); "
                 "range: normalised fibre lengths at its ends (rigid tendon), so MuJoCo's L0 = optimal "
-                "fibre length").format(**lr_kwargs)
+                "fibre length")
         xml, meshes = build(model, timestep=float(options.timestep), mesh_dir=options.mesh_dir.strip("/"),
                             lengthranges=ranges, balanceinertia=bool(extra.get("balanceinertia", False)),
-                            lengthrange_note=note)
+                            lengthrange_note=note, actuation=str(extra.get("actuation", "native")))
         main = f"{model.name}{self.suffix}"
         return Artifact(files={main: xml, **meshes}, main=main)
 

@@ -26,9 +26,13 @@ Owns every decision about how a flycompile Model appears in MuJoCo:
   mass.  A body whose principal moments violate the triangle inequality is an error
   (MuJoCo would reject it) unless ``options.extra["balanceinertia"]`` is true, which
   lets MuJoCo's ``balanceinertia`` replace the moments by their mean.
-* Muscles: one spatial tendon through one site per path point, one native MuJoCo
-  ``<muscle>`` per Model muscle; parameters come from :func:`native_muscle_params`
-  (the single place to replace when fitting MuJoCo's curves to the Millard core).
+* Muscles: one spatial tendon through one site per path point and one actuator per Model
+  muscle, both named as the muscle.  ``options.extra["actuation"]``: ``"native"`` (default)
+  writes MuJoCo ``<muscle>`` actuators whose curves :func:`native_muscle_params` fits to the
+  Millard core (:mod:`flycompile_mjcf.musclefit`; the fit's error is written next to each
+  actuator); ``"core"`` writes unit-gain ``<general>`` tendon actuators (``actuator_force =
+  ctrl``, unlimited) and undamped tendons, for ``flycompile.actuation.CoreActuation`` to apply
+  the reference core's tension as ``ctrl = -tension``.
 * Output is deterministic: document order follows the Model's order, floats are written
   with ``repr`` (shortest round-trip form), no time stamps or absolute paths.
 """
@@ -48,12 +52,7 @@ from flycompile.model import GROUND
 
 UNITS_TEXT = "length=mm mass=g time=s angle=rad force=uN"
 
-# Millard et al. (2013) default curves as shipped in OpenSim 4.6 (Millard2012EquilibriumMuscle;
-# ActiveForceLengthCurve, FiberForceLengthCurve, ForceVelocityCurve default properties).
-MILLARD_ACTIVE_FL_MIN = 0.4441  # normalised fibre length where the active force–length curve reaches its floor
-MILLARD_ACTIVE_FL_MAX = 1.8123  # ... and on the descending limb
-MILLARD_PASSIVE_STRAIN_AT_ONE = 0.7  # passive fibre force = 1 at normalised length 1.7 (zero at 1.0)
-MILLARD_FV_ECCENTRIC_MAX = 1.4  # force multiplier at maximal lengthening velocity
+ACTUATION_MODES = ("native", "core")  # CompileOptions.extra["actuation"]; the first is the default
 
 SOLIMPLIMIT = (0.9, 0.95, 0.001, 0.5, 2.0)  # MuJoCo's default solimp, written explicitly
 SITE_SIZE = 0.005  # mm: drawing radius of path-point and landmark sites
@@ -92,37 +91,30 @@ def _sub(parent: ET.Element, tag: str, **attrs) -> ET.Element:
 def native_muscle_params(muscle, lengthrange) -> dict:
     """MuJoCo ``<muscle>`` attribute values (floats / tuples, model units) for a Millard muscle.
 
-    ``lengthrange`` is ``(Lmin, Lmax)`` of the muscle-tendon length in mm.  This is the one
-    function to replace when MuJoCo's curves are fitted to the numpy Millard core.
+    ``lengthrange`` is ``(Lmin, Lmax)`` of the muscle-tendon length in mm.
 
-    MuJoCo's muscle (``mju_muscleGain``/``mju_muscleBias``) normalises the actuator length as
-    ``l = range[0] + (L - Lmin)/L0`` with ``L0 = (Lmax - Lmin)/(range[1] - range[0])``.
-    With a rigid tendon (Millard 2013, ``ignore_tendon_compliance``) the normalised fibre
-    length is ``l_f = sqrt((L - l_ts)^2 + h^2)/l_opt`` with the constant fibre height
-    ``h = l_opt·sin(alpha_opt)``.  Choosing ``range = l_f(Lmin), l_f(Lmax)`` makes MuJoCo's
-    ``l`` equal Millard's normalised fibre length at both ends of the range and, for
-    pennation 0, everywhere (then ``L0 = l_opt`` exactly, independently of how tight the
-    length range is).  With pennation the map is the chord of the (slightly convex) exact
-    one; the along-tendon factor cos(alpha) of the force is not applied (<0.4 % at 5°).
+    Length map: MuJoCo's muscle (``mju_muscleGain``/``mju_muscleBias``) normalises the actuator length
+    as ``l = range[0] + (L - Lmin)/L0`` with ``L0 = (Lmax - Lmin)/(range[1] - range[0])``.  With a rigid
+    tendon (Millard 2013, ``ignore_tendon_compliance``) the normalised fibre length is
+    ``l_f = sqrt((L - l_ts)^2 + h^2)/l_opt`` with the constant fibre height ``h = l_opt·sin(alpha_opt)``.
+    Choosing ``range = l_f(Lmin), l_f(Lmax)`` makes MuJoCo's ``l`` equal Millard's normalised fibre
+    length at both ends of the range and, for pennation 0, everywhere (then ``L0 = l_opt`` exactly,
+    independently of how tight the length range is).  With pennation the map is the chord of the
+    (slightly convex) exact one.
 
-    Curves (MuJoCo's piecewise quadratics approximating Millard's quintic Béziers):
-
-    * ``lmin, lmax`` = support of Millard's active force–length curve (0.4441, 1.8123);
-      outside it OpenSim's default curve keeps a floor of 0.1 (the published foreleg sets
-      ``minimum_value`` 0), MuJoCo gives 0.
-    * ``fpmax``: MuJoCo's passive force is ``fpmax·x²/2`` up to ``b = (1 + lmax)/2`` and
-      linear beyond; ``fpmax`` is set so that it equals 1 at normalised length 1.7, where
-      Millard's passive curve reaches 1 (strain 0.7).
-    * ``fvmax`` = Millard's eccentric force plateau 1.4; ``vmax`` in L0/s matches Millard's
-      ``max_contraction_velocity`` (in l_opt/s) in mm/s.
-    * ``timeconst`` = (activation, deactivation) time constants: MuJoCo uses the same
-      activation-dependent form tau_a·(0.5 + 1.5a), tau_d/(0.5 + 1.5a) as Millard et al.
-      2013.  Millard's minimum activation has no MuJoCo counterpart (activation may reach 0).
-    * ``force`` = max_isometric_force (MuJoCo's ``force``, not ``scale``).
+    Curves: ``lmin, lmax, vmax, fpmax, fvmax`` and ``force`` are fitted to the reference Millard core
+    over the muscle's operating domain (lengthrange, |v| <= 0.5 l_opt v_max, a in [0, 1]) by
+    :func:`flycompile_mjcf.musclefit.fit_native_muscle` (least squares on MuJoCo's fixed
+    piecewise-quadratic family; ``vmax`` is in L0/s); ``fit`` is a one-line summary of the fit's
+    error, written next to the actuator.  ``timeconst`` = (activation, deactivation) time constants:
+    MuJoCo uses the same activation-dependent form tau_a·(0.5 + 1.5a), tau_d/(0.5 + 1.5a) as
+    Millard et al. 2013; Millard's minimum activation has no MuJoCo counterpart.
 
     If the shortest length is below the tendon slack length (fibre length <= 0 reachable in a
     corner of the joint box), the returned ``lengthrange`` starts at ``l_ts`` instead (comment below).
     """
+    from .musclefit import VELOCITY_FRACTION, fit_native_muscle
+
     lo, hi = float(lengthrange[0]), float(lengthrange[1])
     lopt, lts = muscle.optimal_fiber_length, muscle.tendon_slack_length
     h = lopt * math.sin(muscle.pennation_angle)
@@ -142,22 +134,20 @@ def native_muscle_params(muscle, lengthrange) -> dict:
         # passive force there), so force(L) is unchanged — only the written lengthrange starts at l_ts.
         lo = lts
     rng = (norm_fibre(lo), norm_fibre(hi))
-    L0 = (hi - lo) / (rng[1] - rng[0])
-    lmax = MILLARD_ACTIVE_FL_MAX
-    b = 0.5 * (1.0 + lmax)
-    l_one = 1.0 + MILLARD_PASSIVE_STRAIN_AT_ONE
-    fp_shape = 0.5 * ((l_one - 1.0) / (b - 1.0)) ** 2 if l_one <= b else 0.5 + (l_one - b) / (b - 1.0)
+    fit = fit_native_muscle(muscle, lengthrange=(lo, hi), range_=rng, damping=tendon_damping(muscle))
     return {
         "lengthrange": (lo, hi),
         "range": rng,
-        "force": muscle.max_isometric_force,
-        "lmin": MILLARD_ACTIVE_FL_MIN,
-        "lmax": lmax,
-        # vmax is in L0/s: keep the dimensional maximum shortening velocity l_opt*v_max (mm/s)
-        "vmax": muscle.max_contraction_velocity if h == 0.0 else muscle.max_contraction_velocity * lopt / L0,
-        "fpmax": 1.0 / fp_shape,
-        "fvmax": MILLARD_FV_ECCENTRIC_MAX,
+        "force": fit["force"],
+        "lmin": fit["lmin"],
+        "lmax": fit["lmax"],
+        "vmax": fit["vmax"],
+        "fpmax": fit["fpmax"],
+        "fvmax": fit["fvmax"],
         "timeconst": (muscle.activation_time_constant, muscle.deactivation_time_constant),
+        "fit": (f"curves fitted to the Millard core over this lengthrange, |v| <= {VELOCITY_FRACTION:g} "
+                f"l_opt v_max, activation 0..1: tension error rms {fit['fit_rms_pct']:.2f} %, max "
+                f"{fit['fit_max_pct']:.2f} % of F_max (flycompile check-muscles evaluates MuJoCo itself)"),
     }
 
 
@@ -249,10 +239,19 @@ def _body_placement(joint):
 
 
 def build(model, *, timestep: float, mesh_dir: str, lengthranges: dict, balanceinertia: bool = False,
-          lengthrange_note: str = "") -> tuple[bytes, dict[str, bytes]]:
-    """The MJCF document (bytes) and the mesh files {artifact name: bytes}."""
+          lengthrange_note: str = "", actuation: str = "native") -> tuple[bytes, dict[str, bytes]]:
+    """The MJCF document (bytes) and the mesh files {artifact name: bytes}.
+
+    ``actuation``: ``"native"`` writes MuJoCo ``<muscle>`` actuators (parameters fitted to the Millard
+    core, :func:`native_muscle_params`); ``"core"`` writes one ``<general>`` actuator per muscle with
+    ``actuator_force = ctrl`` on its tendon and no tendon damping, for the reference core to drive
+    (``flycompile.actuation.CoreActuation``; MuJoCo's sign: ``ctrl = -tension``).
+    """
     if not timestep > 0:
         raise FlycompileError(f"timestep must be > 0 s, got {timestep!r}")
+    if actuation not in ACTUATION_MODES:
+        raise FlycompileError(f"unknown actuation '{actuation}' (CompileOptions.extra['actuation']). "
+                              f"Available: {', '.join(ACTUATION_MODES)}")
     needs_balance = [b.name for b in model.bodies if check_inertia(b, allow_balance=balanceinertia)]
     assets, mesh_files = _mesh_assets(model, mesh_dir)
 
@@ -271,6 +270,8 @@ def build(model, *, timestep: float, mesh_dir: str, lengthranges: dict, balancei
     custom = _sub(root, "custom")
     _sub(custom, "text", name="flycompile.units", data=UNITS_TEXT)
     _sub(custom, "text", name="flycompile.model", data=model.name)
+    if actuation != "native":  # the default output stays as it was
+        _sub(custom, "text", name="flycompile.actuation", data=actuation)
     default = _sub(root, "default")
     # muscles: keep activation in [0, 1]; with tau_act ~ dt (0.1 ms at dt 0.1 ms) MuJoCo's explicit
     # activation step overshoots to 2 from rest without this clamp (measured, mujoco 4.0.1)
@@ -327,14 +328,25 @@ def build(model, *, timestep: float, mesh_dir: str, lengthranges: dict, balancei
         tendon = _sub(root, "tendon")
         for m in model.muscles:
             lr = lengthranges[m.name]
-            params[m.name] = native_muscle_params(m, (lr.min, lr.max))
-            sp = _sub(tendon, "spatial", name=m.name, width=fmt(TENDON_WIDTH), damping=fmt(tendon_damping(m)))
+            if actuation == "native":
+                params[m.name] = native_muscle_params(m, (lr.min, lr.max))
+            # core: the Millard core contains the fibre damping, so the tendon has none
+            damping = tendon_damping(m) if actuation == "native" else 0.0
+            sp = _sub(tendon, "spatial", name=m.name, width=fmt(TENDON_WIDTH), damping=fmt(damping))
             for p in m.path:
                 _sub(sp, "site", site=_site_name(m, p))
         act = _sub(root, "actuator")
-        if lengthrange_note:
+        if actuation == "core":
+            act.append(ET.Comment(
+                " actuation=core: actuator_force = ctrl (uN) on the muscle's tendon; the reference Millard core "
+                "(flycompile.actuation.CoreActuation) sets ctrl = -(tendon tension) every physics step "
+                "(MuJoCo: a negative tendon force shortens the tendon); ctrl is unlimited "))
+            for m in model.muscles:
+                _sub(act, "general", name=m.name, tendon=m.name, ctrllimited="false", dyntype="none",
+                     actlimited="false", gaintype="fixed", gainprm="1", biastype="none")
+        elif lengthrange_note:
             act.append(ET.Comment(f" {lengthrange_note} "))
-        for m in model.muscles:
+        for m in model.muscles if actuation == "native" else ():
             pr = params[m.name]
             lr = lengthranges[m.name]
             if pr["lengthrange"][0] != lr.min:
@@ -342,6 +354,8 @@ def build(model, *, timestep: float, mesh_dir: str, lengthranges: dict, balancei
                     f" {m.name}: reachable length {fmt(lr.min)}..{fmt(lr.max)} mm, but below the tendon slack "
                     f"length {fmt(m.tendon_slack_length)} mm the rigid-tendon fibre length is not positive: "
                     "lengthrange starts there; MuJoCo extrapolates the same length map below it "))
+            if "fit" in pr:
+                act.append(ET.Comment(f" {m.name}: {pr['fit']} "))
             _sub(act, "muscle", name=m.name, tendon=m.name, ctrllimited="true", ctrlrange="0 1",
                  lengthrange=fmtv(pr["lengthrange"]), force=fmt(pr["force"]), range=fmtv(pr["range"]),
                  lmin=fmt(pr["lmin"]), lmax=fmt(pr["lmax"]), vmax=fmt(pr["vmax"]),

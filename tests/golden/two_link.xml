@@ -53,11 +53,14 @@
     </spatial>
   </tendon>
   <actuator>
-    <!-- lengthrange: computed by flycompile (corners + scrambled Sobol(4096) over the spanned joint ranges, L-BFGS-B refinement of the 4 best, widened by 1e-9 relative); range: normalised fibre lengths at its ends (rigid tendon), so MuJoCo's L0 = optimal fibre length -->
-    <muscle name="hip_flexor" tendon="hip_flexor" ctrllimited="true" ctrlrange="0 1" lengthrange="0.11648114677933884 0.3077028143355044" force="10.0" range="0.44320764519559225 1.718018762236696" lmin="0.4441" lmax="1.8123" vmax="40.0" fpmax="0.8173265583337527" fvmax="1.4" timeconst="0.0001 0.0004" />
-    <muscle name="hip_extensor" tendon="hip_extensor" ctrllimited="true" ctrlrange="0 1" lengthrange="0.15203041497888303 0.41252534955937303" force="10.0" range="0.7519375464300624 2.4850311765801587" lmin="0.4441" lmax="1.8123" vmax="39.91847978789599" fpmax="0.8173265583337527" fvmax="1.4" timeconst="0.01 0.04" />
+    <!-- lengthrange: computed by flycompile (corners, face centres and a Halton cover of the spanned joint ranges, then a shrinking-box search clipped to the ranges; widened by 1e-9 relative); range: normalised fibre lengths at its ends (rigid tendon), so MuJoCo's L0 = optimal fibre length -->
+    <!-- hip_flexor: curves fitted to the Millard core over this lengthrange, |v| <= 0.5 l_opt v_max, activation 0..1: tension error rms 6.00 %, max 20.44 % of F_max (flycompile check-muscles evaluates MuJoCo itself) -->
+    <muscle name="hip_flexor" tendon="hip_flexor" ctrllimited="true" ctrlrange="0 1" lengthrange="0.11648114677933884 0.3077028143355044" force="9.072447303176551" range="0.44320764519559225 1.718018762236696" lmin="0.24375" lmax="1.89375" vmax="28.625000000000007" fpmax="0.9508161521394649" fvmax="1.357613146551724" timeconst="0.0001 0.0004" />
+    <!-- hip_extensor: curves fitted to the Millard core over this lengthrange, |v| <= 0.5 l_opt v_max, activation 0..1: tension error rms 9.42 %, max 36.14 % of F_max (flycompile check-muscles evaluates MuJoCo itself) -->
+    <muscle name="hip_extensor" tendon="hip_extensor" ctrllimited="true" ctrlrange="0 1" lengthrange="0.15203041497888303 0.41252534955937303" force="7.4025468636590785" range="0.7519375464300624 2.4850311765801587" lmin="0.05" lmax="2.4312500000000004" vmax="28.56666209821307" fpmax="2.7303419623980303" fvmax="1.357613146551724" timeconst="0.01 0.04" />
     <!-- knee_flexor: reachable length 0.09860991838333304..0.30000411166756813 mm, but below the tendon slack length 0.1 mm the rigid-tendon fibre length is not positive: lengthrange starts there; MuJoCo extrapolates the same length map below it -->
-    <muscle name="knee_flexor" tendon="knee_flexor" ctrllimited="true" ctrlrange="0 1" lengthrange="0.1 0.30000411166756813" force="5.0" range="0.0 1.0000205583378405" lmin="0.4441" lmax="1.8123" vmax="10.0" fpmax="0.8173265583337527" fvmax="1.4" timeconst="0.01 0.04" />
+    <!-- knee_flexor: curves fitted to the Millard core over this lengthrange, |v| <= 0.5 l_opt v_max, activation 0..1: tension error rms 3.76 %, max 17.29 % of F_max (flycompile check-muscles evaluates MuJoCo itself) -->
+    <muscle name="knee_flexor" tendon="knee_flexor" ctrllimited="true" ctrlrange="0 1" lengthrange="0.1 0.30000411166756813" force="4.996406569330022" range="0.0 1.0000205583378405" lmin="0.2875" lmax="1.8125" vmax="7.15625" fpmax="0.8181976539312996" fvmax="1.357613146551724" timeconst="0.01 0.04" />
   </actuator>
   <sensor>
     <tendonpos name="hip_flexor-length" tendon="hip_flexor" />
