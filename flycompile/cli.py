@@ -5,6 +5,7 @@
     flycompile schema [--check] [-o DIR]
     flycompile list
     flycompile import-osim MODEL.osim -o SPEC.yaml [--keep REGEX] [--units mm,g,s]
+    flycompile check-muscles [SPEC.yaml]                        native MuJoCo muscle vs the Millard core
     flycompile run EXPERIMENT [SPEC.yaml] [-o OUTDIR] [--seed N] [--set key=value ...]
 
 Exit codes: 0 success, 1 invalid input (spec, data, model), 2 usage error, 3 internal error.
@@ -22,7 +23,7 @@ from pathlib import Path
 
 from .errors import FlycompileError
 
-SUBCOMMANDS = ("compile", "validate", "schema", "list", "import-osim", "run", "check")
+SUBCOMMANDS = ("compile", "validate", "schema", "list", "import-osim", "run", "check", "check-muscles")
 
 
 def _spec_path(arg: str | None) -> Path:
@@ -123,6 +124,17 @@ def cmd_check(args) -> int:
     raise FlycompileError(f"no backend writes '{path.suffix}' files")
 
 
+def cmd_check_muscles(args) -> int:
+    """Native MuJoCo muscle vs the reference Millard core: force error per muscle over its operating range."""
+    from flycompile_mjcf.musclefit import format_report, muscle_fit_report
+
+    from . import load_model
+
+    rows = muscle_fit_report(load_model(_spec_path(args.spec)))
+    print(format_report(rows))
+    return 0
+
+
 def _parse_set(items: list[str]) -> dict:
     out = {}
     for it in items or []:
@@ -174,6 +186,9 @@ def _parser(sub: str | None) -> argparse.ArgumentParser:
     elif sub == "check":
         p.add_argument("file", help="a compiled model file (.xml or .osim)")
         p.set_defaults(func=cmd_check)
+    elif sub == "check-muscles":
+        p.add_argument("spec", nargs="?", help="spec YAML (default: the bundled foreleg)")
+        p.set_defaults(func=cmd_check_muscles)
     elif sub == "run":
         p.add_argument("experiment")
         p.add_argument("spec", nargs="?")

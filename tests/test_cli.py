@@ -78,3 +78,11 @@ def test_missing_target_is_a_usage_error():
     with pytest.raises(SystemExit) as e:
         main([str(TINY)])
     assert e.value.code == 2
+
+
+def test_check_muscles_reports_every_muscle(capsys):
+    assert main(["check-muscles", str(TINY)]) == 0
+    out = capsys.readouterr().out
+    for name in ("hip_flexor", "hip_extensor", "knee_flexor"):
+        assert name in out
+    assert "rms %" in out
