@@ -172,7 +172,7 @@ def test_rest_simulation_is_stable(compiled, record_property):
         worst_v = max(worst_v, float(np.abs(d.qvel).max()))
         worst_out = max(worst_out, float(np.max(np.maximum(lo - d.qpos, d.qpos - hi))))
     rate = n_chunks * chunk / (time.perf_counter() - t0)
-    record_property("steps_per_s", rate)
+    record_property("steps_per_s", float(rate))
     print(f"\n{model.name}: {rate:.0f} steps/s at dt {m.opt.timestep:g} (mj_step nstep={chunk}); "
           f"max |qvel| {worst_v:.3g} rad/s, max limit excursion {worst_out:.2g} rad")
     assert worst_v < 100.0  # rad/s: no runaway (a falling fly leg moves at a few rad/s)
@@ -361,7 +361,7 @@ def test_foreleg_matches_opensim(foreleg, record_property):
             e_rot = max(e_rot, np.abs(Ro - d.body(name).xmat.reshape(3, 3)).max())
     for key, val in (("max_rel_length_error", e_len), ("max_moment_arm_error_mm", e_ma),
                      ("max_body_position_error_mm", e_pos), ("max_body_rotation_error", e_rot)):
-        record_property(key, val)
+        record_property(key, float(val))
     print(f"\nforeleg vs OpenSim over {N_POSES} poses: tendon length {e_len:.2g} rel, moment arm {e_ma:.2g} mm, "
           f"body origin {e_pos:.2g} mm, body rotation {e_rot:.2g}")
     assert e_len < 1e-6

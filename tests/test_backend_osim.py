@@ -178,7 +178,7 @@ def test_kinematics_match_numpy(compiled, record_property):
                     r_np = -(K.path_length(Tp, m.path) - K.path_length(Tm, m.path)) / (2 * h)
                     worst["arm"] = max(worst["arm"], abs(probe.moment_arm(m.name, d) - r_np))
     for k, v in worst.items():
-        record_property(f"max_{k}_error", v)
+        record_property(f"max_{k}_error", float(v))
     print(f"OpenSim vs numpy, {model.name}: {worst}")
     assert worst["pos"] < 1e-9, worst
     assert worst["rot"] < 1e-12, worst
@@ -230,8 +230,8 @@ def test_foreleg_reproduces_paper_osim(foreleg_model, foreleg_osim, record_prope
             worst_len_rel = max(worst_len_rel, abs(La - Lb) / abs(Lb))
             for d in names:
                 worst_arm = max(worst_arm, abs(ours.moment_arm(m, d) - paper.moment_arm(m, d)))
-    record_property("max_mtu_length_rel_error", worst_len_rel)
-    record_property("max_moment_arm_error_mm", worst_arm)
+    record_property("max_mtu_length_rel_error", float(worst_len_rel))
+    record_property("max_moment_arm_error_mm", float(worst_arm))
     print(f"promise 1: {N_POSES} poses, {len(muscles)} MTUs x {len(names)} DoFs: "
           f"max |dL|/L = {worst_len_rel:.3g}, max |dr| = {worst_arm:.3g} mm")
     assert worst_len_rel < 1e-6
