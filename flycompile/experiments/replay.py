@@ -1,0 +1,494 @@
+"""The `replay` experiment: a reference motion → inverse dynamics → static optimisation → muscle-driven forward dynamics.
+
+Owns the protocol of the paper's muscle-actuated behavioural replay (Özdil, Ning et al. 2025, Fig. 3C
+and 4), its failure reporting and its results folder:
+
+1. **Inverse dynamics** in MuJoCo on the compiled MJCF, gravity on, passive joint forces split out
+   (:mod:`flycompile.dynamics`, which documents exactly what enters).
+2. **Static optimisation** for all frames at once (:mod:`flycompile.static_opt`): min Σ aᵖ subject to
+   Σ r·F(a, l, v) + τ_passive = τ_ID, 0 ≤ a_min ≤ a ≤ 1, F from the reference Hill core; optional
+   reserve actuators (reported); infeasible frames reported with their torque deficit.
+3. **Forward dynamics** from the reference initial state (q, qd of frame 0; activations of frame 0),
+   at the compiled timestep (default 1e-4 s = 10 kHz) with ``core`` actuation
+   (:class:`flycompile.actuation.CoreActuation`: the Hill core computes every muscle's force each
+   physics step) or ``native``.  The SO activations are the excitations, linearly interpolated in time
+   and held over ``excitation_updates_per_frame`` sub-intervals of each frame (the value at each
+   sub-interval's midpoint), and pass through the muscles' activation dynamics.  Reserve torques, if SO
+   used any, are applied the same way (``qfrc_applied``) unless ``reserves_in_forward`` is false.
+   Open loop: no feedback corrects drift.
+4. **Comparison** per DoF over the simulated frames whose reference sample is good (``Motion.mask``):
+   RMSE normalised by the reference's range (max − min) and R² = 1 − SS_res/SS_tot (the metrics of
+   the paper's Fig. 3C).
+5. **Instability**: each frame is checked for non-finite state, MuJoCo's bad-acceleration warning
+   (MuJoCo would silently reset the state), |qd| above ``max_speed_rad_s`` and |q − q_ref| above
+   ``max_deviation_rad``.  The run stops there; the time, DoF and reason are reported and only the
+   frames before it are written (no garbage).
+
+Files (``outdir``): ``activations.csv``/``.sto`` (SO), ``forces.csv``/``.sto`` (SO muscle forces, µN),
+``torques.csv`` (τ_ID, τ_passive, muscle, reserve and residual torque per DoF, µN·mm),
+``angles.csv`` (reference and simulated q, rad), ``angles_reference.sto``, ``angles_simulated.sto``
+(OpenSim motion files, radians), ``forward_activations.csv`` (activation state during FD),
+``summary.json`` (Experiment base: SO status, infeasible frames, reserve use, per-DoF RMSE/range and
+R², instability, timings), plots ``angles.png`` (per-DoF reference vs simulated), ``activation_heatmap.png``
+and ``muscle_traces.png``.  CSV floats are written with ``repr``; plots carry no time stamp.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal, Optional, Union
+
+import numpy as np
+from pydantic import Field
+
+from ..errors import FlycompileError
+from ..io import atomic_write_bytes, atomic_write_text
+from .base import Experiment, ExperimentConfig
+
+
+# ----------------------------------------------------------------------------- configuration
+
+
+class ReplayConfig(ExperimentConfig):
+    motion: str = Field(description="reference motion file (.npz written by flycompile, or .csv/.npz with a "
+                                    ".motion.yaml sidecar or columns named like the DoFs)")
+    columns: Optional[dict[str, str]] = Field(default=None, description="{file column: DoF} if the file needs a mapping")
+    frames: Optional[tuple[int, int]] = Field(default=None, description="[start, stop) frames of the motion to replay")
+    derivatives: Literal["motion", "opensim"] = Field(
+        default="motion", description="qd, qdd as the motion file has them ('motion') or recomputed as OpenSim's "
+                                      "AnalyzeTool does (natural quintic splines, 'opensim')")
+    exponent: float = Field(default=2.0, ge=1.0, description="activation exponent p of the SO cost Σ a^p")
+    passive_muscle_forces: bool = Field(default=True, description="include the Hill core's passive fibre force in SO "
+                                                                  "(OpenSim's SO does not)")
+    reserves: Union[None, float, dict[str, float]] = Field(
+        default=None, description="reserve actuators: optimal torque (µN·mm) for every DoF, or {DoF: torque}")
+    infeasibility_weight: float = Field(default=1e4, gt=0, description="exact-penalty weight on torque deficits")
+    forward: bool = Field(default=True, description="run forward dynamics after SO")
+    timestep: float = Field(default=1e-4, gt=0, description="physics timestep, s (1e-4 = 10 kHz)")
+    actuation: Literal["core", "native"] = Field(default="core", description="muscle actuation in forward dynamics")
+    excitation_updates_per_frame: int = Field(default=2, ge=1, description="excitation sub-intervals per motion frame")
+    reserves_in_forward: bool = Field(default=True, description="apply SO reserve torques in forward dynamics")
+    max_speed_rad_s: float = Field(default=2000.0, gt=0, description="instability: |qd| above this")
+    max_deviation_rad: float = Field(default=2 * math.pi, gt=0, description="instability: |q - q_ref| above this")
+    plots: bool = Field(default=True, description="write PNG plots")
+    progress: bool = Field(default=True, description="show a progress bar during forward dynamics")
+
+
+# ----------------------------------------------------------------------------- forward dynamics
+
+
+@dataclass
+class ForwardResult:
+    t: np.ndarray  # (K,) times of the simulated frames (K <= T: stops at an instability)
+    q: np.ndarray  # (K, D)
+    qd: np.ndarray  # (K, D)
+    activation: np.ndarray  # (K, M) activation state at each frame
+    instability: Optional[dict]
+    steps: int
+    seconds: float
+    steps_per_second: float = field(default=0.0)
+
+
+def forward_replay(model, mjmodel, motion, activations, *, reserve_torque=None, actuation: str = "core",
+                   updates_per_frame: int = 2, max_speed_rad_s: float = 2000.0,
+                   max_deviation_rad: float = 2 * math.pi, progress: bool = False) -> ForwardResult:
+    """Open-loop forward dynamics of `model` driven by per-frame `activations` (T, M) used as excitations.
+
+    `mjmodel` must be compiled for `actuation` (:func:`flycompile.actuation.compile_for`).  The state
+    starts at the motion's frame 0 (q, qd) with the activation state at ``activations[0]``.  See the
+    module docstring for the interpolation and the instability checks.
+    """
+    import mujoco
+
+    from ..actuation import make_actuation
+    from ..mujoco_util import dof_indices, qpos_indices
+
+    t = np.asarray(motion.t)
+    T, D = motion.q.shape
+    a_in = np.asarray(activations, dtype=float)
+    if a_in.shape != (T, len(model.muscles)):
+        raise FlycompileError(f"forward replay: activations have shape {a_in.shape}, expected {(T, len(model.muscles))}")
+    m = mjmodel
+    dt = float(m.opt.timestep)
+    act = make_actuation(model, m, actuation)
+    d = mujoco.MjData(m)
+    qa = np.array(qpos_indices(m, model.dof_names))
+    va = np.array(dof_indices(m, model.dof_names))
+    d.qpos[:] = m.qpos0
+    d.qpos[qa] = motion.q[0]
+    d.qvel[va] = motion.qd[0]
+    # activation state: the core keeps it in the actuation object, native MuJoCo muscles in d.act
+    act_adr = None if actuation == "core" else np.asarray(m.actuator_actadr[act.actuator_ids], dtype=int)
+    if actuation == "core":
+        act.reset(a_in[0])
+    else:
+        d.act[act_adr] = a_in[0]
+    mujoco.mj_forward(m, d)
+    res = None if reserve_torque is None else np.asarray(reserve_torque, dtype=float)
+    q_out = np.empty((T, D))
+    qd_out = np.empty((T, D))
+    a_out = np.empty_like(a_in)
+    q_out[0], qd_out[0] = d.qpos[qa], d.qvel[va]
+    a_out[0] = act.activation[0] if actuation == "core" else d.act[act_adr]
+    bad_acc = int(mujoco.mjtWarning.mjWARN_BADQACC)
+    instability = None
+    steps = 0
+    k_done = 0
+    it = range(T - 1)
+    if progress:
+        from tqdm import tqdm
+
+        it = tqdm(it, desc="forward dynamics", unit="frame", leave=False)
+    t0 = time.perf_counter()
+    # sub-interval step counts and midpoint weights, computed once per distinct frame length
+    plans: dict[int, list] = {}
+    n_frame = np.rint(np.diff(t) / dt).astype(int)
+    if np.any(n_frame < 1):
+        k = int(np.argmax(n_frame < 1))
+        raise FlycompileError(f"forward replay: frame interval {t[k + 1] - t[k]!r} s is shorter than the "
+                              f"timestep {dt!r} s")
+    for n_total in set(n_frame.tolist()):
+        cuts = np.linspace(0, n_total, updates_per_frame + 1).round().astype(int)
+        plans[n_total] = [(int(cuts[j + 1] - cuts[j]), 0.5 * (cuts[j] + cuts[j + 1]) / n_total)
+                          for j in range(updates_per_frame) if cuts[j + 1] > cuts[j]]
+    ref_q = motion.q
+    for k in it:
+        for n, w in plans[int(n_frame[k])]:
+            u = (1.0 - w) * a_in[k] + w * a_in[k + 1]  # the linear interpolation at the sub-interval midpoint
+            if res is not None:
+                d.qfrc_applied[va] = (1.0 - w) * res[k] + w * res[k + 1]
+            act.step(d, u, n)
+            steps += n
+        q, qd = d.qpos[qa], d.qvel[va]
+        reason = None
+        if d.warning[bad_acc].number > 0 or not (np.all(np.isfinite(q)) and np.all(np.isfinite(qd))):
+            bad = np.flatnonzero(~np.isfinite(q) | ~np.isfinite(qd))
+            reason, j = "non-finite state (NaN/Inf or MuJoCo bad-acceleration warning)", int(bad[0]) if len(bad) else \
+                int(np.argmax(np.abs(qd)))
+        else:
+            spd = np.abs(qd)
+            dev = np.abs(q - ref_q[k + 1])
+            if spd.max() > max_speed_rad_s:
+                j = int(np.argmax(spd))
+                reason = f"runaway speed |qd| = {float(spd[j]):.4g} rad/s > {max_speed_rad_s:g}"
+            elif dev.max() > max_deviation_rad:
+                j = int(np.argmax(dev))
+                reason = f"runaway angle |q - q_ref| = {float(dev[j]):.4g} rad > {max_deviation_rad:g}"
+        if reason is not None:
+            instability = {"time_s": float(t[k + 1]), "frame": int(k + 1), "dof": model.dof_names[j], "reason": reason,
+                           "last_good_time_s": float(t[k])}
+            break
+        q_out[k + 1], qd_out[k + 1] = q, qd
+        a_out[k + 1] = act.activation[0] if actuation == "core" else d.act[act_adr]
+        k_done = k + 1
+    seconds = time.perf_counter() - t0
+    K = k_done + 1
+    return ForwardResult(t=t[:K].copy(), q=q_out[:K], qd=qd_out[:K], activation=a_out[:K], instability=instability,
+                         steps=steps, seconds=seconds, steps_per_second=steps / seconds if seconds > 0 else 0.0)
+
+
+def tracking_metrics(q_ref, q_sim, dof_names) -> dict:
+    """Per DoF: RMSE (rad, deg), RMSE / range of the reference, R² = 1 − SS_res / SS_tot (Fig. 3C metrics)."""
+    out = {}
+    for j, name in enumerate(dof_names):
+        r, s = q_ref[:, j], q_sim[:, j]
+        err = s - r
+        rmse = float(np.sqrt(np.mean(err ** 2)))
+        rng = float(np.max(r) - np.min(r))
+        ss_tot = float(np.sum((r - r.mean()) ** 2))
+        out[name] = {"rmse_rad": rmse, "rmse_deg": math.degrees(rmse), "range_deg": math.degrees(rng),
+                     "rmse_over_range": rmse / rng if rng > 0 else None,
+                     "r2": 1.0 - float(np.sum(err ** 2)) / ss_tot if ss_tot > 0 else None}
+    return out
+
+
+# ----------------------------------------------------------------------------- the pipeline
+
+
+@dataclass
+class ReplayOutput:
+    motion: object
+    inverse: object
+    so: object
+    forward: Optional[ForwardResult]
+    metrics: Optional[dict]
+    timings: dict
+
+
+def replay(model, motion, *, mjmodel=None, exponent: float = 2.0, passive_muscle_forces: bool = True,
+           reserves=None, infeasibility_weight: float = 1e4, forward: bool = True, actuation: str = "core",
+           timestep: float = 1e-4, excitation_updates_per_frame: int = 2, reserves_in_forward: bool = True,
+           max_speed_rad_s: float = 2000.0, max_deviation_rad: float = 2 * math.pi,
+           progress: bool = False) -> ReplayOutput:
+    """The whole pipeline on a Motion (in the Model's DoF order); ``mjmodel`` compiled for `actuation`."""
+    from ..actuation import compile_for
+    from ..dynamics import inverse_dynamics
+    from ..plugins import CompileOptions
+    from ..static_opt import static_optimization
+
+    timings = {}
+    if mjmodel is None:
+        t0 = time.perf_counter()
+        mjmodel = compile_for(model, actuation, options=CompileOptions(timestep=timestep))
+        timings["compile_s"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    inv = inverse_dynamics(model, motion, mjmodel=mjmodel)
+    t1 = time.perf_counter()
+    so = static_optimization(model, motion, inv, exponent=exponent, passive_muscle_forces=passive_muscle_forces,
+                             reserves=reserves, infeasibility_weight=infeasibility_weight)
+    t2 = time.perf_counter()
+    timings.update({"inverse_dynamics_s": t1 - t0, "static_optimization_s": t2 - t1, "id_plus_so_s": t2 - t0})
+    fwd = metrics = None
+    if forward:
+        res = so.reserve_torque if (reserves_in_forward and np.any(so.reserve_torque)) else None
+        fwd = forward_replay(model, mjmodel, motion, so.activations, reserve_torque=res, actuation=actuation,
+                             updates_per_frame=excitation_updates_per_frame, max_speed_rad_s=max_speed_rad_s,
+                             max_deviation_rad=max_deviation_rad, progress=progress)
+        timings["forward_dynamics_s"] = fwd.seconds
+        K = len(fwd.t)
+        good = np.asarray(motion.mask[:K], dtype=bool)  # masked (bad) reference samples are not scored
+        metrics = tracking_metrics(motion.q[:K][good], fwd.q[good], model.dof_names) if good.sum() > 1 else None
+    return ReplayOutput(motion=motion, inverse=inv, so=so, forward=fwd, metrics=metrics, timings=timings)
+
+
+# ----------------------------------------------------------------------------- files
+
+
+def _r(x) -> str:
+    x = float(x)
+    if math.isnan(x):
+        return "nan"
+    return repr(0.0 if x == 0.0 else x)
+
+
+def csv_text(header, columns) -> str:
+    cols = [np.asarray(c, dtype=float).ravel() for c in columns]
+    n = len(cols[0]) if cols else 0
+    lines = [",".join(header)]
+    for i in range(n):
+        lines.append(",".join(_r(c[i]) for c in cols))
+    return "\n".join(lines) + "\n"
+
+
+def write_outputs(outdir: Path, model, out: ReplayOutput, *, plots: bool = True) -> dict:
+    """Write the results folder (see the module docstring); returns the summary numbers."""
+    from ..sto import write_sto
+
+    mo, inv, so, fwd = out.motion, out.inverse, out.so, out.forward
+    t = np.asarray(mo.t)
+    muscles, dofs = list(so.muscle_names), list(so.dof_names)
+    atomic_write_text(outdir / "activations.csv", csv_text(["time_s"] + muscles, [t] + list(so.activations.T)))
+    atomic_write_text(outdir / "forces.csv", csv_text(["time_s"] + muscles, [t] + list(so.forces.T)))
+    write_sto(outdir / "activations.sto", t, labels=muscles, data=so.activations, name="flycompile_SO_activation")
+    write_sto(outdir / "forces.sto", t, labels=muscles, data=so.forces, name="flycompile_SO_force",
+              header={"units": "uN"})
+    tq_h, tq_c = ["time_s"], [t]
+    for tag, arr in (("id", inv.tau_id), ("passive", inv.tau_passive), ("muscle", so.muscle_torque),
+                     ("reserve", so.reserve_torque), ("residual", so.residual_torque)):
+        tq_h += [f"{tag}_{d}" for d in dofs]
+        tq_c += list(arr.T)
+    atomic_write_text(outdir / "torques.csv", csv_text(tq_h, tq_c))
+    write_sto(outdir / "angles_reference.sto", t, labels=dofs, data=mo.q, name="flycompile_reference")
+    summary: dict = {
+        "motion": {"source": str(mo.source), "frames": int(len(t)), "duration_s": float(t[-1] - t[0]),
+                   "rate_hz": mo.rate_hz},
+        "inverse_dynamics": {
+            "max_abs_tau_id_uNmm": {d: float(np.max(np.abs(inv.tau_id[:, j]))) for j, d in enumerate(dofs)},
+            "max_abs_tau_passive_uNmm": {d: float(np.max(np.abs(inv.tau_passive[:, j]))) for j, d in enumerate(dofs)},
+            "frames_out_of_joint_range": len({k for k, _, _ in inv.out_of_range})},
+        "static_optimization": {
+            "solver": so.solver, "status": so.status, "exponent": so.exponent,
+            "infeasible_frames": len(so.infeasible), "infeasible_frame_indices": list(so.infeasible),
+            "infeasible_detail": so.infeasible_report(),
+            "reserves": so.reserve_report() if np.any(so.reserve_torque) else None,
+            "mean_activation": {n: float(so.activations[:, i].mean()) for i, n in enumerate(muscles)},
+            "max_normalised_residual_on_feasible_frames": so.info.get("max_normalised_residual_feasible"),
+            "qp_iterations": so.info.get("qp_iterations")},
+        "timings_s": {k: float(v) for k, v in out.timings.items()},
+    }
+    if fwd is not None:
+        K = len(fwd.t)
+        sim = np.full_like(mo.q, np.nan)
+        sim[:K] = fwd.q
+        h = ["time_s"] + [f"ref_{d}" for d in dofs] + [f"sim_{d}" for d in dofs]
+        # only frames that were simulated before any instability are written
+        atomic_write_text(outdir / "angles.csv", csv_text(h, [t[:K]] + list(mo.q[:K].T) + list(fwd.q.T)))
+        write_sto(outdir / "angles_simulated.sto", fwd.t, labels=dofs, data=fwd.q, name="flycompile_forward")
+        atomic_write_text(outdir / "forward_activations.csv",
+                          csv_text(["time_s"] + muscles, [fwd.t] + list(fwd.activation.T)))
+        summary["forward_dynamics"] = {
+            "timestep_s": None, "physics_steps": fwd.steps, "seconds": fwd.seconds,
+            "steps_per_second": fwd.steps_per_second, "simulated_frames": K,
+            "instability": fwd.instability, "tracking": out.metrics,
+            "scored_frames": int(np.sum(np.asarray(mo.mask[:K], dtype=bool))),
+            "mean_rmse_over_range": float(np.mean([v["rmse_over_range"] for v in out.metrics.values()
+                                                    if v["rmse_over_range"] is not None])) if out.metrics else None,
+            "mean_r2": float(np.mean([v["r2"] for v in out.metrics.values() if v["r2"] is not None]))
+            if out.metrics else None}
+    if plots:
+        _plots(outdir, model, out)
+    return summary
+
+
+def _png(fig) -> bytes:
+    import matplotlib.pyplot as plt
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=100, metadata={"Software": None})
+    plt.close(fig)
+    return buf.getvalue()
+
+
+def _plots(outdir: Path, model, out: ReplayOutput) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    mo, so, fwd = out.motion, out.so, out.forward
+    t = np.asarray(mo.t)
+    dofs, muscles = so.dof_names, so.muscle_names
+    bad = np.zeros(len(t), dtype=bool)
+    bad[list(so.infeasible)] = True
+    # per-DoF reference vs simulated
+    fig, axes = plt.subplots(len(dofs), 1, figsize=(8, 1.4 * len(dofs) + 1), sharex=True, squeeze=False)
+    for j, d in enumerate(dofs):
+        ax = axes[j, 0]
+        ax.plot(t, np.degrees(mo.q[:, j]), color="k", lw=1.2, label="reference")
+        if fwd is not None:
+            ax.plot(fwd.t, np.degrees(fwd.q[:, j]), color="tab:red", lw=1.0, label="simulated")
+            m = (out.metrics or {}).get(d)
+            if m and m["r2"] is not None:
+                ax.text(0.995, 0.95, f"RMSE/range {m['rmse_over_range']:.3f}  R² {m['r2']:.3f}", ha="right", va="top",
+                        transform=ax.transAxes, fontsize=7)
+        for k in np.flatnonzero(bad):
+            ax.axvspan(t[k] - 0.5 * (t[1] - t[0]), t[k] + 0.5 * (t[1] - t[0]), color="0.85", lw=0)
+        ax.set_ylabel(d.replace("joint_", "") + " (°)", fontsize=7)
+        ax.tick_params(labelsize=7)
+    if fwd is not None and fwd.instability:
+        for j in range(len(dofs)):
+            axes[j, 0].axvline(fwd.instability["time_s"], color="tab:orange", ls="--", lw=1)
+    axes[0, 0].legend(fontsize=7, loc="upper left")
+    axes[-1, 0].set_xlabel("time (s)   [grey: infeasible SO frames]")
+    fig.tight_layout()
+    atomic_write_bytes(outdir / "angles.png", _png(fig))
+    # activation heatmap (muscles x time)
+    fig, ax = plt.subplots(figsize=(9, 0.28 * len(muscles) + 1.5))
+    im = ax.imshow(so.activations.T, aspect="auto", origin="upper", cmap="viridis", vmin=0, vmax=1,
+                   extent=(t[0], t[-1], len(muscles) - 0.5, -0.5), interpolation="nearest")
+    ax.set_yticks(range(len(muscles)))
+    ax.set_yticklabels(muscles, fontsize=6)
+    ax.set_xlabel("time (s)")
+    fig.colorbar(im, ax=ax, label="activation (SO)")
+    fig.tight_layout()
+    atomic_write_bytes(outdir / "activation_heatmap.png", _png(fig))
+    # per-muscle traces: SO activation (excitation), FD activation state, SO force
+    n = len(muscles)
+    ncol = 3
+    nrow = int(math.ceil(n / ncol))
+    fig, axes = plt.subplots(nrow, ncol, figsize=(11, 1.6 * nrow + 0.8), sharex=True, squeeze=False)
+    for i, name in enumerate(muscles):
+        ax = axes[i // ncol, i % ncol]
+        ax.plot(t, so.activations[:, i], color="tab:blue", lw=1, label="SO activation")
+        if fwd is not None:
+            ax.plot(fwd.t, fwd.activation[:, i], color="tab:red", lw=0.8, ls="--", label="FD activation")
+        ax.set_ylim(-0.02, 1.02)
+        ax.set_title(name, fontsize=7)
+        ax.tick_params(labelsize=6)
+        ax2 = ax.twinx()
+        ax2.plot(t, so.forces[:, i], color="0.5", lw=0.6)
+        ax2.tick_params(labelsize=6, colors="0.4")
+    for i in range(n, nrow * ncol):
+        axes[i // ncol, i % ncol].axis("off")
+    axes[0, 0].legend(fontsize=6, loc="upper right")
+    fig.suptitle("activation (left axis) and SO force in µN (grey, right axis)", fontsize=8)
+    fig.tight_layout()
+    atomic_write_bytes(outdir / "muscle_traces.png", _png(fig))
+
+
+# ----------------------------------------------------------------------------- the experiment
+
+
+def load_reference(model, cfg: ReplayConfig):
+    from ..motion import Motion, load_motion
+    from ..static_opt import opensim_derivatives
+
+    mo = load_motion(cfg.motion, model, columns=cfg.columns)
+    if cfg.frames is not None:
+        a, b = cfg.frames
+        if not (0 <= a < b <= mo.n_frames):
+            raise FlycompileError(f"replay: frames {list(cfg.frames)} are outside the motion's 0..{mo.n_frames}")
+        mo = Motion(t=mo.t[a:b], q=mo.q[a:b], qd=mo.qd[a:b], qdd=mo.qdd[a:b], mask=mo.mask[a:b],
+                    dof_names=mo.dof_names, source=mo.source, provenance={**mo.provenance, "frames": [a, b]})
+    if cfg.derivatives == "opensim":
+        mo = opensim_derivatives(mo)
+    return mo
+
+
+class Replay(Experiment):
+    """Muscle-actuated replay of a reference motion (ID → SO → FD → comparison)."""
+
+    name = "replay"
+    Config = ReplayConfig
+    needs = ("mjcf",)
+
+    def _run(self, model, config: ReplayConfig, rng, outdir: Path) -> dict:
+        mo = load_reference(model, config)
+        if not mo.mask.all():
+            n_bad = int((~mo.mask).sum())
+        else:
+            n_bad = 0
+        out = replay(model, mo, exponent=config.exponent, passive_muscle_forces=config.passive_muscle_forces,
+                     reserves=config.reserves, infeasibility_weight=config.infeasibility_weight,
+                     forward=config.forward, actuation=config.actuation, timestep=config.timestep,
+                     excitation_updates_per_frame=config.excitation_updates_per_frame,
+                     reserves_in_forward=config.reserves_in_forward, max_speed_rad_s=config.max_speed_rad_s,
+                     max_deviation_rad=config.max_deviation_rad, progress=config.progress)
+        summary = write_outputs(outdir, model, out, plots=config.plots)
+        summary["motion"]["bad_samples_in_motion"] = n_bad
+        if "forward_dynamics" in summary:
+            summary["forward_dynamics"]["timestep_s"] = config.timestep
+        return summary
+
+
+# ----------------------------------------------------------------------------- the OpenSim peer's spec
+
+
+def osim_peer_spec_text(base_spec, *, name_suffix: str = "_osim_peer") -> str:
+    """A spec that ``extends`` `base_spec` with every DoF's stiffness, damping and armature set to 0.
+
+    The paper's ``.osim`` (Özdil, Ning et al. 2025) has no passive joint forces and no armature, while
+    the bundled foreleg has the paper's MuJoCo passive properties (stiffness 0.4, damping 0.02,
+    armature 5e-4).  Comparing against OpenSim therefore uses this override.  ``extends`` merges
+    joints by name but replaces their ``dofs`` lists, so each DoF is restated from the base spec's own
+    data with only those three numbers changed.
+    """
+    import yaml
+
+    from ..load import load_raw
+
+    base = Path(base_spec).resolve()
+    data, _ = load_raw(base)
+    joints = []
+    for j in data.get("joints") or []:
+        if not j.get("dofs"):
+            continue
+        dofs = []
+        for d in j["dofs"]:
+            d = dict(d)
+            for key in ("stiffness", "damping", "armature"):
+                d[key] = {"value": 0.0, "provenance": "derived",
+                          "source": "OpenSim peer check: the paper's .osim has no passive joint forces or armature"}
+            dofs.append(d)
+        joints.append({"name": j["name"], "dofs": dofs})
+    doc = {"extends": str(base), "name": f"{data.get('name', 'model')}{name_suffix}",
+           "description": f"{data.get('description', '')} Without passive joint stiffness, damping and armature "
+                          "(as the paper's OpenSim model), for the OpenSim peer check.".strip(),
+           "joints": joints}
+    return ("# Generated by flycompile.experiments.replay.osim_peer_spec_text: the base spec without passive joint\n"
+            "# stiffness, damping and armature, as in the paper's .osim (for the OpenSim peer check).\n"
+            + yaml.safe_dump(doc, sort_keys=False, width=120, allow_unicode=True))

@@ -1,0 +1,305 @@
+"""The `synergy` experiment: muscle synergies by non-negative matrix factorisation of replay activations (Fig. 4).
+
+Owns the synergy protocol and its files.  Input: the muscles × time activation matrices of one or
+more behaviours (each from one source or a list of sources concatenated in time) — ``replay`` results folders (their ``activations.csv``; with ``exclude_infeasible``
+the frames static optimisation reported infeasible, listed in the folder's ``summary.json``, are
+left out) or CSV files with a ``time_s`` column and one column per muscle.
+
+Method (Tresch et al. 1999; Torres-Oviedo, Macpherson & Ting 2006): for k = 1..``k_max`` the
+matrix X (muscles × time, non-negative) is factorised X ≈ W·H with W ≥ 0 (muscles × k, the synergy
+weights) and H ≥ 0 (k × time, their activation time courses) by scikit-learn's ``NMF`` (Frobenius
+loss, coordinate descent; ``init="nndsvda"`` plus ``restarts`` seeded random initialisations, the
+best fit kept, so the result is deterministic for a seed).  Variance accounted for is the
+uncentred ``VAF = 1 − ‖X − WH‖²_F / ‖X‖²_F`` (the convention of the synergy literature; Torres-Oviedo
+et al. 2006).  The number of synergies needed is the smallest k with VAF ≥ ``vaf_threshold``
+(default 0.9).  Each synergy's weight vector is scaled to unit Euclidean norm (its time course
+takes the scale) and synergies are ordered by the energy ‖w_i h_i‖² they reconstruct, largest first.
+Analyses: each behaviour alone and, with more than one, all of them concatenated in time ("combined").
+Muscles with zero activation everywhere are kept (their weights are 0).
+
+Beside the results the summary states the paper's claims (Özdil, Ning et al. 2025: three synergies
+explain > 90 % of the variance and the first > 80 %, for walking and grooming) and whether each
+analysis meets them.
+
+Files: ``vaf.csv`` (analysis, k, vaf), ``weights_<analysis>.csv`` (muscle × synergy, at the k needed
+and at k = 3), ``timecourses_<analysis>.csv`` (time × synergy, same k), ``vaf.png``,
+``weights_<analysis>.png`` (heatmap), ``timecourses_<analysis>.png`` and ``summary.json``.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import re
+from pathlib import Path
+from typing import Literal, Union
+
+import numpy as np
+from pydantic import Field
+
+from ..errors import FlycompileError
+from ..io import atomic_write_bytes, atomic_write_text
+from .base import Experiment, ExperimentConfig
+
+PAPER_CLAIMS = {"source": "Özdil, Ning et al. 2025 (FlyMimic), Fig. 4",
+                "claim": "three synergies explain > 90 % of the variance and the first > 80 % (walking and grooming)",
+                "vaf_three_min": 0.9, "vaf_first_min": 0.8}
+
+
+class SynergyConfig(ExperimentConfig):
+    inputs: dict[str, Union[str, list[str]]] = Field(
+        description="{behaviour: replay results folder or activations CSV, or a list of them (concatenated)}")
+    k_max: int = Field(default=8, ge=1, le=64, description="largest number of synergies tried")
+    vaf_threshold: float = Field(default=0.9, gt=0, lt=1, description="VAF that defines the number of synergies needed")
+    restarts: int = Field(default=4, ge=0, description="seeded random initialisations tried besides NNDSVDa")
+    max_iter: int = Field(default=2000, ge=10, description="NMF iterations per fit")
+    tol: float = Field(default=1e-6, gt=0, description="NMF stopping tolerance")
+    normalize: Literal["none", "max", "std"] = Field(default="none", description="per-muscle scaling before NMF")
+    exclude_infeasible: bool = Field(default=True, description="drop frames a replay reported SO-infeasible")
+    combined: bool = Field(default=True, description="also analyse all behaviours concatenated")
+    plots: bool = Field(default=True, description="write PNG plots")
+
+
+# ----------------------------------------------------------------------------- reading
+
+
+def read_activations(path, *, exclude_infeasible: bool = True) -> tuple[np.ndarray, list[str], np.ndarray, dict]:
+    """(time (T,), muscles, activations (T, M), notes) from a replay folder or an activations CSV."""
+    import csv
+
+    p = Path(path)
+    notes: dict = {"source": str(p)}
+    drop: set[int] = set()
+    if p.is_dir():
+        summ = p / "summary.json"
+        p = p / "activations.csv"
+        if exclude_infeasible and summ.is_file():
+            s = json.loads(summ.read_text())
+            so = (s.get("results") or s).get("static_optimization") or {}
+            drop = set(int(k) for k in so.get("infeasible_frame_indices") or [])
+    if not p.is_file():
+        raise FlycompileError(f"synergy: no activations file {p} (give a replay results folder or a CSV)")
+    with open(p, newline="") as f:
+        rows = list(csv.reader(f))
+    if not rows or rows[0][0] != "time_s":
+        raise FlycompileError(f"{p}: the first column must be 'time_s' (then one column per muscle)")
+    muscles = rows[0][1:]
+    try:
+        data = np.array([[float(x) for x in r] for r in rows[1:] if r], dtype=float)
+    except ValueError as e:
+        raise FlycompileError(f"{p}: non-numeric value ({e})") from None
+    if data.ndim != 2 or data.shape[1] != len(muscles) + 1 or len(data) == 0:
+        raise FlycompileError(f"{p}: expected rows of {len(muscles) + 1} numbers")
+    keep = np.array([k not in drop for k in range(len(data))])
+    notes["frames"] = int(len(data))
+    notes["frames_excluded_infeasible"] = int((~keep).sum())
+    data = data[keep]
+    act = data[:, 1:]
+    if np.any(~np.isfinite(act)):
+        raise FlycompileError(f"{p}: NaN/Inf activations")
+    if np.any(act < -1e-12):
+        raise FlycompileError(f"{p}: negative activations (min {act.min()!r}); NMF needs non-negative data")
+    return data[:, 0], muscles, np.maximum(act, 0.0), notes
+
+
+def _concat(parts):
+    """Concatenate (t, activations, notes) parts in time; each part's clock restarts after the previous one."""
+    ts, acts, off = [], [], 0.0
+    for t, act, _ in parts:
+        ts.append(t - t[0] + off)
+        off = ts[-1][-1] + (t[1] - t[0] if len(t) > 1 else 1.0)
+        acts.append(act)
+    return np.concatenate(ts), np.concatenate(acts), {"parts": [n for _, _, n in parts]}
+
+
+# ----------------------------------------------------------------------------- NMF
+
+
+def vaf(X, W, H) -> float:
+    """Uncentred variance accounted for, 1 − ‖X − WH‖² / ‖X‖² (X muscles × time)."""
+    den = float(np.sum(X ** 2))
+    return 1.0 - float(np.sum((X - W @ H) ** 2)) / den if den > 0 else 1.0
+
+
+def nmf(X, k: int, *, seed: int = 0, restarts: int = 4, max_iter: int = 2000, tol: float = 1e-6):
+    """Best of NNDSVDa + `restarts` seeded random starts: (W (M × k), H (k × T), VAF); normalised and ordered."""
+    import warnings
+
+    from sklearn.decomposition import NMF
+    from sklearn.exceptions import ConvergenceWarning
+
+    Xt = np.ascontiguousarray(X.T)  # scikit-learn: samples (time) × features (muscles)
+    best = None
+    inits = [("nndsvda", None)] + [("random", seed + 1 + i) for i in range(restarts)]
+    for init, rs in inits:
+        est = NMF(n_components=k, init=init, solver="cd", beta_loss="frobenius", max_iter=max_iter, tol=tol,
+                  random_state=rs if rs is not None else seed)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ConvergenceWarning)
+            Ht = est.fit_transform(Xt)  # (T, k) time courses
+        W = est.components_.T  # (M, k) weights
+        H = Ht.T
+        err = float(np.sum((X - W @ H) ** 2))
+        if best is None or err < best[0] - 1e-15 * max(1.0, err):
+            best = (err, W, H)
+    _, W, H = best
+    norms = np.linalg.norm(W, axis=0)
+    norms[norms == 0] = 1.0
+    W, H = W / norms, H * norms[:, None]
+    energy = np.array([np.sum(np.outer(W[:, i], H[i]) ** 2) for i in range(k)])
+    order = np.argsort(-energy, kind="stable")
+    W, H = W[:, order], H[order]
+    return W, H, vaf(X, W, H)
+
+
+def analyse(X, *, k_max: int, threshold: float, seed: int, restarts: int, max_iter: int, tol: float) -> dict:
+    """VAF for k = 1..k_max (capped at the number of muscles) and the factorisations."""
+    M = X.shape[0]
+    ks = list(range(1, min(k_max, M) + 1))
+    fits = {k: nmf(X, k, seed=seed, restarts=restarts, max_iter=max_iter, tol=tol) for k in ks}
+    vafs = {k: fits[k][2] for k in ks}
+    needed = next((k for k in ks if vafs[k] >= threshold), None)
+    return {"vaf": vafs, "fits": fits, "k_needed": needed}
+
+
+# ----------------------------------------------------------------------------- files
+
+
+def _r(x) -> str:
+    x = float(x)
+    return repr(0.0 if x == 0.0 else x)
+
+
+def _slug(s: str) -> str:
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", s).strip("_") or "behaviour"
+
+
+def _png(fig) -> bytes:
+    import matplotlib.pyplot as plt
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=100, metadata={"Software": None})
+    plt.close(fig)
+    return buf.getvalue()
+
+
+class Synergy(Experiment):
+    """Muscle synergies (NMF) of one or more behaviours' activations, per behaviour and combined."""
+
+    name = "synergy"
+    Config = SynergyConfig
+    needs = ()
+
+    def _run(self, model, config: SynergyConfig, rng, outdir: Path) -> dict:
+        seed = int(rng.integers(0, 2 ** 31 - 1))
+        data = {}
+        muscles_ref = None
+        for label, paths in config.inputs.items():
+            parts = []
+            for path in [paths] if isinstance(paths, str) else list(paths):
+                t, muscles, act, notes = read_activations(path, exclude_infeasible=config.exclude_infeasible)
+                if muscles_ref is None:
+                    muscles_ref = muscles
+                elif muscles != muscles_ref:
+                    raise FlycompileError(f"synergy: '{label}' ({path}) has muscles {muscles}, the first input "
+                                          f"{muscles_ref}")
+                parts.append((t, act, notes))
+            data[label] = _concat(parts) if len(parts) > 1 else parts[0]
+        if not data:
+            raise FlycompileError("synergy: no inputs")
+        if model is not None and getattr(model, "muscles", None) and tuple(muscles_ref) != tuple(model.muscle_names):
+            raise FlycompileError(f"synergy: the activations' muscles {muscles_ref} are not the model's "
+                                  f"{list(model.muscle_names)}")
+        analyses = {label: (t, act) for label, (t, act, _) in data.items()}
+        if config.combined and len(data) > 1:
+            t, act, _ = _concat(list(data.values()))
+            analyses["combined"] = (t, act)
+        scale_note = {"none": "none", "max": "each muscle divided by its maximum",
+                      "std": "each muscle divided by its standard deviation"}[config.normalize]
+        results = {}
+        vaf_rows = ["analysis,k,vaf"]
+        for label, (t, act) in analyses.items():
+            X = act.T.copy()  # muscles × time
+            if config.normalize != "none":
+                s = X.max(axis=1) if config.normalize == "max" else X.std(axis=1)
+                s[s <= 0] = 1.0
+                X = X / s[:, None]
+            res = analyse(X, k_max=config.k_max, threshold=config.vaf_threshold, seed=seed, restarts=config.restarts,
+                          max_iter=config.max_iter, tol=config.tol)
+            for k, v in res["vaf"].items():
+                vaf_rows.append(f"{label},{k},{_r(v)}")
+            slug = _slug(label)
+            ks_out = sorted({k for k in (res["k_needed"], 3) if k is not None and k in res["fits"]})
+            for k in ks_out:
+                W, H, _ = res["fits"][k]
+                lines = ["muscle," + ",".join(f"synergy_{i + 1}" for i in range(k))]
+                lines += [f"{m}," + ",".join(_r(x) for x in W[j]) for j, m in enumerate(muscles_ref)]
+                atomic_write_text(outdir / f"weights_{slug}_k{k}.csv", "\n".join(lines) + "\n")
+                lines = ["time_s," + ",".join(f"synergy_{i + 1}" for i in range(k))]
+                lines += [_r(t[i]) + "," + ",".join(_r(x) for x in H[:, i]) for i in range(len(t))]
+                atomic_write_text(outdir / f"timecourses_{slug}_k{k}.csv", "\n".join(lines) + "\n")
+            v = res["vaf"]
+            results[label] = {
+                "frames": int(X.shape[1]), "vaf": {str(k): float(x) for k, x in v.items()},
+                "k_needed": res["k_needed"], "vaf_first": float(v[1]), "vaf_three": float(v[3]) if 3 in v else None,
+                "meets_paper_three_over_90": bool(3 in v and v[3] > PAPER_CLAIMS["vaf_three_min"]),
+                "meets_paper_first_over_80": bool(v[1] > PAPER_CLAIMS["vaf_first_min"]),
+                "files": [f"weights_{slug}_k{k}.csv" for k in ks_out] + [f"timecourses_{slug}_k{k}.csv" for k in ks_out],
+            }
+            if config.plots:
+                self._plot_factors(outdir, slug, label, muscles_ref, t, res, ks_out)
+        atomic_write_text(outdir / "vaf.csv", "\n".join(vaf_rows) + "\n")
+        if config.plots:
+            self._plot_vaf(outdir, results, config.vaf_threshold)
+        return {"inputs": {k: v[2] for k, v in data.items()}, "muscles": list(muscles_ref), "normalize": scale_note,
+                "seed_used": seed, "paper": PAPER_CLAIMS, "analyses": results}
+
+    @staticmethod
+    def _plot_vaf(outdir, results, threshold):
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        fig, ax = plt.subplots(figsize=(5.5, 3.8))
+        for label, r in results.items():
+            ks = [int(k) for k in r["vaf"]]
+            ax.plot(ks, [100 * r["vaf"][str(k)] for k in ks], marker="o", ms=3, label=label)
+        ax.axhline(100 * threshold, color="0.4", ls="--", lw=1)
+        ax.axhline(80, color="0.7", ls=":", lw=1)
+        ax.set_xlabel("number of synergies k")
+        ax.set_ylabel("VAF (%)")
+        ax.set_ylim(min(50.0, ax.get_ylim()[0]), 100.5)
+        ax.legend(fontsize=8)
+        ax.set_title("VAF; paper: 3 synergies > 90 %, first > 80 %", fontsize=8)
+        fig.tight_layout()
+        atomic_write_bytes(outdir / "vaf.png", _png(fig))
+
+    @staticmethod
+    def _plot_factors(outdir, slug, label, muscles, t, res, ks_out):
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        k = res["k_needed"] if res["k_needed"] in ks_out else ks_out[-1]
+        W, H, v = res["fits"][k]
+        fig, ax = plt.subplots(figsize=(max(5.0, 3.2 + 0.7 * k), 0.28 * len(muscles) + 1.4))
+        im = ax.imshow(W, aspect="auto", cmap="magma", vmin=0, interpolation="nearest")
+        ax.set_yticks(range(len(muscles)))
+        ax.set_yticklabels(muscles, fontsize=6)
+        ax.set_xticks(range(k))
+        ax.set_xticklabels([f"S{i + 1}" for i in range(k)], fontsize=7)
+        ax.set_title(f"{label}: weights, k = {k} (VAF {100 * v:.1f} %)", fontsize=8)
+        fig.colorbar(im, ax=ax)
+        fig.tight_layout()
+        atomic_write_bytes(outdir / f"weights_{slug}.png", _png(fig))
+        fig, axes = plt.subplots(k, 1, figsize=(8, 1.1 * k + 0.8), sharex=True, squeeze=False)
+        for i in range(k):
+            axes[i, 0].plot(t, H[i], lw=0.8)
+            axes[i, 0].set_ylabel(f"S{i + 1}", fontsize=7)
+            axes[i, 0].tick_params(labelsize=6)
+        axes[-1, 0].set_xlabel("time (s)")
+        fig.suptitle(f"{label}: synergy time courses", fontsize=8)
+        fig.tight_layout()
+        atomic_write_bytes(outdir / f"timecourses_{slug}.png", _png(fig))

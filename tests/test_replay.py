@@ -1,0 +1,119 @@
+"""The `replay` experiment (flycompile.experiments.replay): the pipeline on the bundled foreleg, its files,
+determinism, the tracking metrics and the instability reports."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from flycompile import load_model
+from flycompile.experiments.replay import (Replay, forward_replay, osim_peer_spec_text, tracking_metrics)
+from flycompile.motion import Motion, load_motion
+from flycompile.sto import read_sto
+
+ROOT = Path(__file__).resolve().parents[1]
+FORELEG = ROOT / "specs" / "drosophila" / "foreleg.yaml"
+WALKING = ROOT / "data" / "motions" / "walking.npz"
+
+
+@pytest.fixture(scope="module")
+def foreleg():
+    from flycompile.actuation import compile_for
+
+    model = load_model(FORELEG)
+    return model, compile_for(model, "core")
+
+
+@pytest.fixture(scope="module")
+def walking(foreleg):
+    if not WALKING.is_file():
+        pytest.skip(f"no reference motion {WALKING}")
+    return load_motion(WALKING, foreleg[0])
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory, foreleg):
+    if not WALKING.is_file():
+        pytest.skip(f"no reference motion {WALKING}")
+    model = foreleg[0]
+    cfg = {"motion": str(WALKING), "frames": [0, 80], "reserves": 1.0, "progress": False}
+    outs = [tmp_path_factory.mktemp(f"replay{i}") for i in range(2)]
+    results = [Replay().run(model, config=cfg, outdir=o) for o in outs]
+    return model, results
+
+
+def test_replay_writes_every_output(run):
+    model, (res, _) = run
+    out = res.outdir
+    for name in ("activations.csv", "activations.sto", "forces.csv", "forces.sto", "torques.csv", "angles.csv",
+                 "angles_reference.sto", "angles_simulated.sto", "forward_activations.csv", "summary.json",
+                 "angles.png", "activation_heatmap.png", "muscle_traces.png"):
+        assert (out / name).is_file(), name
+    t, labels, a, header = read_sto(out / "activations.sto")
+    assert labels == list(model.muscle_names) and a.shape == (80, len(model.muscles)) and header["inDegrees"] == "no"
+    t, labels, q, _ = read_sto(out / "angles_simulated.sto")
+    assert labels == list(model.dof_names) and np.all(np.isfinite(q))
+    s = json.loads((out / "summary.json").read_text())["results"]
+    so, fd = s["static_optimization"], s["forward_dynamics"]
+    assert so["infeasible_frames"] == 0 and so["reserves"] is not None
+    assert fd["instability"] is None and fd["simulated_frames"] == 80 and fd["physics_steps"] == 79 * 20
+    assert set(fd["tracking"]) == set(model.dof_names)
+    # the open-loop replay follows the large DoFs (measured R² 0.99-1.0 on the whole clip)
+    for d in ("joint_LFCoxa_pitch", "joint_LFTrochanter_pitch", "joint_LFTibia_pitch"):
+        assert fd["tracking"][d]["r2"] > 0.9, (d, fd["tracking"][d])
+
+
+def test_replay_is_deterministic(run):
+    _, (a, b) = run
+    for name in ("activations.csv", "forces.csv", "torques.csv", "angles.csv", "angles_simulated.sto",
+                 "activations.sto"):
+        assert (a.outdir / name).read_bytes() == (b.outdir / name).read_bytes(), name
+
+
+def test_tracking_metrics():
+    rng = np.random.default_rng(0)
+    q = rng.normal(size=(50, 2))
+    m = tracking_metrics(q, q, ("a", "b"))
+    assert m["a"]["rmse_rad"] == 0.0 and m["a"]["r2"] == 1.0
+    m = tracking_metrics(q, q + 0.1, ("a", "b"))
+    assert math.isclose(m["b"]["rmse_rad"], 0.1)
+    assert math.isclose(m["b"]["rmse_over_range"], 0.1 / (q[:, 1].max() - q[:, 1].min()))
+
+
+def test_runaway_is_reported_with_time_and_dof(foreleg, walking):
+    model, m = foreleg
+    mo = Motion(t=walking.t[:60], q=walking.q[:60], qd=walking.qd[:60], qdd=walking.qdd[:60],
+                mask=walking.mask[:60], dof_names=walking.dof_names)
+    full = np.ones((60, len(model.muscles)))  # every muscle fully on: the leg slams away from the reference
+    r = forward_replay(model, m, mo, full, max_deviation_rad=0.3)
+    assert r.instability is not None and r.instability["dof"] in model.dof_names
+    assert "runaway angle" in r.instability["reason"]
+    k = r.instability["frame"]
+    assert 0 < k < 60 and math.isclose(r.instability["time_s"], mo.t[k]) and len(r.t) == k
+    assert np.all(np.isfinite(r.q))
+
+
+def test_non_finite_state_is_reported(foreleg, walking):
+    model, m = foreleg
+    mo = Motion(t=walking.t[:20], q=walking.q[:20], qd=walking.qd[:20], qdd=walking.qdd[:20],
+                mask=walking.mask[:20], dof_names=walking.dof_names)
+    a = np.full((20, len(model.muscles)), 0.01)
+    tau = np.zeros((20, len(model.dof_names)))
+    tau[5:, 2] = np.nan  # a broken torque input from frame 5 on
+    r = forward_replay(model, m, mo, a, reserve_torque=tau)
+    assert r.instability is not None and "non-finite" in r.instability["reason"]
+    assert r.instability["frame"] <= 6 and np.all(np.isfinite(r.q))
+
+
+def test_peer_spec_only_drops_passive_joint_properties(tmp_path):
+    p = tmp_path / "peer.yaml"
+    p.write_text(osim_peer_spec_text(FORELEG))
+    base, peer = load_model(FORELEG), load_model(p)
+    assert peer.muscles == base.muscles and peer.bodies == base.bodies
+    for a, b in zip(base.dofs, peer.dofs):
+        assert (b.stiffness, b.damping, b.armature) == (0.0, 0.0, 0.0)
+        assert (a.name, a.axis, a.range, a.default) == (b.name, b.axis, b.range, b.default)

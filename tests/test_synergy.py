@@ -1,0 +1,92 @@
+"""The `synergy` experiment (flycompile.experiments.synergy): NMF, VAF, determinism, inputs and files."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from flycompile import load_model
+from flycompile.experiments.replay import csv_text
+from flycompile.experiments.synergy import Synergy, nmf, read_activations, vaf
+
+ROOT = Path(__file__).resolve().parents[1]
+FORELEG = ROOT / "specs" / "drosophila" / "foreleg.yaml"
+
+
+@pytest.fixture(scope="module")
+def model():
+    return load_model(FORELEG)
+
+
+def synthetic(model, k, T, seed):
+    """Activations made of exactly k non-negative synergies (muscles × time)."""
+    rng = np.random.default_rng(seed)
+    M = len(model.muscles)
+    W = rng.random((M, k)) ** 3
+    t = np.arange(T) / 500.0
+    H = np.stack([np.maximum(0.0, np.sin(2 * np.pi * (3 + i) * t + i)) for i in range(k)])
+    return t, 0.5 * W @ H / (W @ H).max()
+
+
+def write_acts(path, model, t, X):
+    path.write_text(csv_text(["time_s"] + list(model.muscle_names), [t] + list(X)))
+    return path
+
+
+def test_vaf_and_nmf_recover_a_known_rank(model):
+    t, X = synthetic(model, 3, 400, 0)
+    W, H, v = nmf(X, 3, seed=0)
+    assert v > 0.9999 and np.isclose(vaf(X, W, H), v)
+    assert np.all(W >= 0) and np.all(H >= 0)
+    np.testing.assert_allclose(np.linalg.norm(W, axis=0), 1.0)
+    energy = [np.sum(np.outer(W[:, i], H[i]) ** 2) for i in range(3)]
+    assert energy == sorted(energy, reverse=True)
+    assert nmf(X, 1, seed=0)[2] < v
+
+
+def test_synergy_experiment_per_behaviour_and_combined(tmp_path, model):
+    ta, Xa = synthetic(model, 2, 300, 1)
+    tb, Xb = synthetic(model, 4, 500, 2)
+    a = write_acts(tmp_path / "a.csv", model, ta, Xa)
+    # a replay results folder: activations.csv + summary.json listing infeasible frames
+    folder = tmp_path / "walk"
+    folder.mkdir()
+    write_acts(folder / "activations.csv", model, tb, Xb)
+    (folder / "summary.json").write_text(json.dumps({"results": {"static_optimization": {
+        "infeasible_frame_indices": [0, 1, 2]}}}))
+    t, muscles, act, notes = read_activations(folder)
+    assert act.shape == (497, len(model.muscles)) and notes["frames_excluded_infeasible"] == 3
+    cfg = {"inputs": {"groom": [str(a), str(a)], "walk": str(folder)}, "k_max": 6, "restarts": 1}
+    outs = [tmp_path / "o1", tmp_path / "o2"]
+    res = [Synergy().run(model, config=cfg, seed=3, outdir=o) for o in outs]
+    s = res[0].summary["analyses"]
+    assert set(s) == {"groom", "walk", "combined"}
+    assert s["groom"]["k_needed"] <= 2 and s["groom"]["vaf"]["2"] > 0.999
+    assert s["walk"]["vaf"]["4"] > 0.999 and s["combined"]["frames"] == 600 + 497 and s["groom"]["frames"] == 600
+    assert s["walk"]["k_needed"] <= 4
+    for label in s:
+        vs = [s[label]["vaf"][str(k)] for k in range(1, 7)]
+        assert all(0 <= v <= 1 for v in vs) and vs[-1] >= vs[0]
+    for name in ("vaf.csv", "vaf.png", "weights_walk_k3.csv", "timecourses_combined_k3.csv", "weights_groom.png"):
+        assert (outs[0] / name).is_file(), name
+    # seeded and deterministic
+    for p in sorted(outs[0].glob("*.csv")):
+        assert p.read_bytes() == (outs[1] / p.name).read_bytes(), p.name
+    paper = res[0].summary["paper"]
+    assert paper["vaf_three_min"] == 0.9 and paper["vaf_first_min"] == 0.8
+
+
+def test_bad_inputs_are_reported(tmp_path, model):
+    from flycompile.errors import FlycompileError
+
+    p = tmp_path / "neg.csv"
+    t, X = synthetic(model, 2, 20, 0)
+    X[0, 3] = -0.5
+    write_acts(p, model, t, X)
+    with pytest.raises(FlycompileError, match="negative"):
+        read_activations(p)
+    with pytest.raises(FlycompileError, match="unknown setting"):
+        Synergy().run(model, config={"inputs": {"a": str(p)}, "kmax": 3}, outdir=tmp_path / "x")
