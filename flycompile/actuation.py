@@ -79,24 +79,9 @@ _CHUNK_STEPS = 256  # physics steps of activation precomputed per activation_ste
 
 def core_params(model, names: Sequence[str] | None = None) -> MuscleParams:
     """:class:`~flycompile.muscle.MuscleParams` (arrays in muscle order) of the Model's (rigid-tendon) muscles."""
-    ms = [model.muscle(n) for n in names] if names is not None else list(model.muscles)
-    for m in ms:
-        if not m.ignore_tendon_compliance:
-            raise FlycompileError(f"muscle '{m.name}': core actuation implements the rigid-tendon Millard "
-                                  "model only (ignore_tendon_compliance: true)")
+    from .muscle.from_model import params_from_model
 
-    def col(attr):
-        return np.array([getattr(m, attr) for m in ms], dtype=float)
-
-    return MuscleParams(max_isometric_force=col("max_isometric_force"),
-                        optimal_fiber_length=col("optimal_fiber_length"),
-                        tendon_slack_length=col("tendon_slack_length"),
-                        max_contraction_velocity=col("max_contraction_velocity"),
-                        pennation_angle_at_optimal=col("pennation_angle"),
-                        fiber_damping=col("fiber_damping"),
-                        activation_time_constant=col("activation_time_constant"),
-                        deactivation_time_constant=col("deactivation_time_constant"),
-                        minimum_activation=col("minimum_activation"))
+    return params_from_model(model, names, purpose="core actuation")
 
 
 # ----------------------------------------------------------------------------- tabulated curves

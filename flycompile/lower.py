@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import model as M
-from .spec import Frame, Quantity, Spec, value_of
+from .spec import Frame, Spec, value_of
 from .units import Converter
 
 

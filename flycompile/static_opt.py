@@ -52,23 +52,9 @@ from .errors import FlycompileError
 
 def muscle_params(model, names=None):
     """:class:`flycompile.muscle.MuscleParams` of the Model's muscles (arrays in muscle order)."""
-    from .muscle import MuscleParams
+    from .muscle.from_model import params_from_model
 
-    ms = [model.muscle(n) for n in names] if names is not None else list(model.muscles)
-    for m in ms:
-        if not m.ignore_tendon_compliance:
-            raise FlycompileError(f"muscle '{m.name}': static optimisation here needs a rigid tendon "
-                                  "(ignore_tendon_compliance: true)")
-    col = lambda attr: np.array([getattr(m, attr) for m in ms], dtype=float)  # noqa: E731
-    return MuscleParams(max_isometric_force=col("max_isometric_force"),
-                        optimal_fiber_length=col("optimal_fiber_length"),
-                        tendon_slack_length=col("tendon_slack_length"),
-                        max_contraction_velocity=col("max_contraction_velocity"),
-                        pennation_angle_at_optimal=col("pennation_angle"),
-                        fiber_damping=col("fiber_damping"),
-                        activation_time_constant=col("activation_time_constant"),
-                        deactivation_time_constant=col("deactivation_time_constant"),
-                        minimum_activation=col("minimum_activation"))
+    return params_from_model(model, names, purpose="static optimisation")
 
 
 def muscle_geometry(model, motion, *, mjmodel=None) -> MuscleGeometry:
