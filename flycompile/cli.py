@@ -154,7 +154,10 @@ def cmd_run(args) -> int:
     exp = plugins.experiment(args.experiment)
     model = load_model(_spec_path(args.spec))
     outdir = Path(args.output or Path("results") / f"{args.experiment}-{model.name}")
-    result = exp.run(model, config=_parse_set(args.set), seed=args.seed, outdir=outdir)
+    config = _parse_set(args.set)
+    if args.evaluate:
+        config["evaluate"] = args.evaluate
+    result = exp.run(model, config=config, seed=args.seed, outdir=outdir)
     print(getattr(result, "summary_text", None) or f"{args.experiment}: results in {outdir}")
     return 0
 
@@ -195,6 +198,7 @@ def _parser(sub: str | None) -> argparse.ArgumentParser:
         p.add_argument("-o", "--output")
         p.add_argument("--seed", type=int, default=0)
         p.add_argument("--set", action="append", metavar="KEY=VALUE", help="experiment config value (JSON or string)")
+        p.add_argument("--evaluate", metavar="CHECKPOINT", help="roll out a trained policy instead of training (imitate)")
         p.set_defaults(func=cmd_run)
     return p
 

@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _data import PAPER_OSIM
 
 mujoco = pytest.importorskip("mujoco")
 
@@ -36,8 +37,7 @@ from flycompile_mjcf import MjcfBackend, length_ranges, native_muscle_params  # 
 ROOT = Path(__file__).resolve().parent.parent
 TINY = ROOT / "specs" / "tiny" / "two_link.yaml"
 FORELEG = Path(os.environ.get("FLYCOMPILE_TEST_FORELEG", ROOT / "specs" / "drosophila" / "foreleg.yaml"))
-OSIM = Path(os.environ.get("FLYCOMPILE_TEST_OSIM",
-                           ROOT.parent / "shared" / "data" / "model" / "flymimic_best_combined.osim"))
+OSIM = Path(os.environ.get("FLYCOMPILE_TEST_OSIM", PAPER_OSIM))
 GOLDEN = ROOT / "tests" / "golden" / "two_link.xml"
 
 N_POSES = 100  # promise 2: at least 100 seeded random poses within the joint ranges

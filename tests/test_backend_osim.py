@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _data import PAPER_OSIM as _PAPER_OSIM
 from lxml import etree
 
 import flycompile as fc
@@ -39,10 +40,7 @@ TINY = ROOT / "specs" / "tiny" / "two_link.yaml"
 FORELEG = ROOT / "specs" / "drosophila" / "foreleg.yaml"
 GOLDEN = ROOT / "tests" / "golden" / "two_link.osim"
 # the paper's own .osim (Özdil, Ning et al. 2025, FlyMimic): the copy the foreleg spec was made from, else the shared data
-PAPER_OSIM = Path(os.environ.get("FLYCOMPILE_PAPER_OSIM", "")) if os.environ.get("FLYCOMPILE_PAPER_OSIM") else next(
-    (p for p in (ROOT / "specs" / "drosophila" / "source" / "flymimic_best_combined.osim",
-                 ROOT.parent / "shared" / "data" / "model" / "flymimic_best_combined.osim") if p.exists()),
-    ROOT / "specs" / "drosophila" / "source" / "flymimic_best_combined.osim")
+PAPER_OSIM = Path(os.environ.get("FLYCOMPILE_PAPER_OSIM", _PAPER_OSIM))
 N_POSES = 100
 SEED = 20250101
 

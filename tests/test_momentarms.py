@@ -42,7 +42,7 @@ from flycompile.plugins import CompileOptions  # noqa: E402
 ROOT = Path(__file__).resolve().parent.parent
 TINY = ROOT / "specs" / "tiny" / "two_link.yaml"
 FORELEG = Path(os.environ.get("FLYCOMPILE_TEST_FORELEG", ROOT / "specs" / "drosophila" / "foreleg.yaml"))
-PAPER_OSIM = ROOT.parent / "shared" / "data" / "model" / "flymimic_best_combined.osim"
+from _data import PAPER_OSIM  # noqa: E402
 needs_foreleg = pytest.mark.skipif(not FORELEG.is_file(), reason=f"bundled foreleg spec not found ({FORELEG})")
 FAST = CompileOptions(extra=dict(lengthrange_samples=64, lengthrange_starts=1))  # geometry is unaffected
 
@@ -201,7 +201,7 @@ def _read_csv(path: Path) -> list[dict]:
 
 def test_experiment_files_and_numbers_tiny(tiny, tmp_path):
     cfg = {"points": 7, "include_opensim": "auto"}
-    res = MomentArms().run(tiny, config=cfg, outdir=tmp_path / "a")
+    MomentArms().run(tiny, config=cfg, outdir=tmp_path / "a")
     out = tmp_path / "a"
     for name in ("moment_arms.csv", "summary.csv", "sign_table.csv", "summary.md", "summary.json",
                  "moment_arms_mid.png", "moment_arms_default.png", "model/two_link.xml", "model/two_link.osim"):

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _data import PAPER_OSIM
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -31,7 +32,7 @@ from flycompile.muscle import (
     tendon_force,
 )
 
-REAL_MODEL = Path("/work/shared/data/model/flymimic_best_combined.osim")
+REAL_MODEL = PAPER_OSIM
 RTOL = 1e-6
 
 # Muscle 0 of the real model (units mm, s, uN).

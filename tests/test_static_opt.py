@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _data import PAPER_OSIM
 
 from flycompile import load_model
 from flycompile.dynamics import id_mjmodel, inverse_dynamics
@@ -18,7 +19,7 @@ from flycompile.sto import read_sto, sto_text, write_sto
 ROOT = Path(__file__).resolve().parents[1]
 FORELEG = ROOT / "specs" / "drosophila" / "foreleg.yaml"
 WALKING = ROOT / "data" / "motions" / "walking.npz"
-OSIM = ROOT.parent / "shared" / "data" / "model" / "flymimic_best_combined.osim"
+OSIM = PAPER_OSIM
 
 
 def _slice(mo, a, b):

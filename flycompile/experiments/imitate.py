@@ -1,0 +1,414 @@
+"""The `imitate` experiment: muscle-driven imitation of a reference motion with PPO (Özdil, Ning et al. 2025, Fig. 5).
+
+Owns training (stable-baselines3 PPO on vectorised :class:`flycompile.rl.gym.ImitateEnv`), its periodic
+evaluation, checkpoints and resume, and the evaluation roll-out of a saved policy
+(``--set evaluate=CHECKPOINT``: trajectories, activations, plots).  The task is :mod:`flycompile.rl.env`;
+the passive-property study over many runs is :mod:`flycompile.rl.study`.
+
+Defaults are the paper's: separate actor and critic MLPs [512, 512, 256] with ReLU, Adam, learning rate
+1e-5, minibatch 64, a rollout of 2048 steps per update, 10 epochs, gamma 0.99 (GAE lambda 0.95, clip 0.2:
+SB3's defaults).  ``n_steps`` is the rollout length *in total*: with ``n_envs`` environments each collects
+``n_steps / n_envs`` steps, so the update schedule does not depend on how many cores collect.
+
+Outputs (``outdir``): ``eval.csv`` (step, mean per-step reward of deterministic evaluation episodes, the
+three distances, mean per-step reward of the training episodes finished since the last evaluation),
+``checkpoints/ppo_<steps>.zip`` (and ``latest.zip``), ``tb/`` (TensorBoard), ``summary.json``.  Evaluation
+episodes start at ``eval_episodes`` fixed frames spread over the first half of the clip with the task's
+start noise drawn from a fixed seed, so successive evaluations differ only through the policy.
+
+``resume: true`` continues from ``checkpoints/latest.zip`` (``num_timesteps`` from the checkpoint; the
+remaining budget is ``total_steps - num_timesteps``; eval rows past the checkpoint are dropped).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+import time
+from pathlib import Path
+from typing import Literal, Optional
+
+import numpy as np
+from pydantic import Field
+
+from ..errors import FlycompileError
+from ..io import atomic_write_bytes, atomic_write_text
+from .base import Experiment, ExperimentConfig
+
+EVAL_COLUMNS = ("step", "eval_reward", "eval_d_xpos", "eval_d_qpos", "eval_d_qvel", "train_reward", "train_episodes",
+                "wall_s")
+
+
+class ImitateConfig(ExperimentConfig):
+    # task
+    motion: Optional[str] = Field(default=None, description="reference motion file (default: data/motions/walking.npz)")
+    actuation: Literal["native", "core"] = "native"
+    condition: Optional[str] = Field(default=None, description="passive condition (flycompile.rl.study.CONDITIONS) "
+                                     "applied as a spec override; None = the spec as given")
+    noise_variance: float = 0.02
+    early_termination: Optional[float] = Field(default=None, description="end an episode when a step's reward is "
+                                               "below this (None = off)")
+    # PPO (the paper's defaults)
+    total_steps: int = Field(default=15_000_000, ge=1)
+    learning_rate: float = 1e-5
+    batch_size: int = 64
+    n_steps: int = Field(default=2048, description="rollout length per update, summed over the n_envs")
+    n_epochs: int = 10
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    clip_range: float = 0.2
+    net_arch: tuple[int, ...] = (512, 512, 256)
+    # machinery
+    n_envs: int = Field(default=2, ge=1)
+    vec_env: Literal["dummy", "subproc"] = "dummy"
+    # 1 thread: with 2 threads on this shared 2-core machine one PPO update took 114 s instead of 6.8 s
+    # (OpenMP threads spin while the other core is busy; benchmarks/bench_imitate.py)
+    torch_threads: int = Field(default=1, ge=0, description="torch.set_num_threads (0 = torch's default)")
+    eval_every: int = Field(default=2048, ge=1, description="steps between evaluations (rounded up to rollouts)")
+    eval_episodes: int = Field(default=4, ge=1)
+    checkpoint_every: int = Field(default=100_000, ge=1)
+    progress: bool = True
+    tensorboard: bool = True
+    resume: bool = False
+    evaluate: Optional[str] = Field(default=None, description="roll out this checkpoint instead of training")
+    rollout_noise: bool = Field(default=False, description="evaluate: perturb the start pose as in training")
+
+
+# ----------------------------------------------------------------------------- helpers
+
+
+def _task_kwargs(cfg: ImitateConfig) -> dict:
+    return {"actuation": cfg.actuation, "noise_variance": cfg.noise_variance, "early_termination": cfg.early_termination}
+
+
+def _make_env_fn(model, motion, kwargs: dict, seed: int, monitor: bool):
+    def make():
+        from ..rl.gym import ImitateEnv
+
+        env = ImitateEnv(model, motion, **kwargs)
+        if monitor:
+            from stable_baselines3.common.monitor import Monitor
+
+            env = Monitor(env)
+        env.reset(seed=seed)
+        return env
+
+    return make
+
+
+def make_vec_env(model, motion, kwargs: dict, *, n_envs: int, vec_env: str, seed: int):
+    """n_envs monitored ImitateEnv in a DummyVecEnv (one process) or SubprocVecEnv (one process each)."""
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    fns = [_make_env_fn(model, motion, kwargs, seed + i, True) for i in range(n_envs)]
+    if vec_env == "subproc" and n_envs > 1:
+        return SubprocVecEnv(fns, start_method="fork" if os.name == "posix" else "spawn")
+    return DummyVecEnv(fns)
+
+
+def resolve_model(model, cfg: ImitateConfig, outdir: Path):
+    """The Model of the run: the given one, or the spec override of ``cfg.condition`` written to outdir."""
+    if cfg.condition is None:
+        return model
+    from .. import load_model
+    from ..rl.study import condition_spec
+
+    src = Path(model.source) if model.source else None
+    if src is None or not src.is_file():
+        raise FlycompileError("condition overrides extend the model's spec file, but the model has none "
+                              f"(source={model.source!r})")
+    return load_model(condition_spec(src, cfg.condition, outdir / f"spec_{cfg.condition}.yaml"))
+
+
+def evaluate_policy(policy_predict, env, start_frames, seed: int, noise: bool = True) -> dict:
+    """Deterministic episodes from the given start frames; mean per-step reward and distances over all steps."""
+    rs, dx, dq, dv = [], [], [], []
+    for i, k in enumerate(start_frames):
+        env.rng = np.random.default_rng([seed, i])
+        obs, _ = env.reset(start_frame=int(k), noise=noise)
+        done = False
+        while not done:
+            a = policy_predict(obs)
+            obs, r, done, _, info = env.step(a)
+            rs.append(r)
+            dx.append(info["d_xpos"]), dq.append(info["d_qpos"]), dv.append(info["d_qvel"])
+    return {"eval_reward": float(np.mean(rs)), "eval_d_xpos": float(np.mean(dx)), "eval_d_qpos": float(np.mean(dq)),
+            "eval_d_qvel": float(np.mean(dv))}
+
+
+def eval_start_frames(n_frames: int, n: int) -> np.ndarray:
+    return np.unique(np.linspace(0, max((n_frames - 2) // 2, 0), n).round().astype(int))
+
+
+def _fmt(x) -> str:
+    return repr(float(x)) if isinstance(x, (float, np.floating)) else str(x)
+
+
+def write_csv(path: Path, header, rows) -> None:
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(header)
+    for r in rows:
+        w.writerow([_fmt(x) for x in r])
+    atomic_write_text(path, buf.getvalue())
+
+
+def read_csv(path: Path) -> list[dict]:
+    with open(path, newline="") as f:
+        return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(f)]
+
+
+# ----------------------------------------------------------------------------- callbacks
+
+
+def _callback(cfg: ImitateConfig, outdir: Path, eval_env, eval_seed: int, rows: list, t_start: float, budget: int):
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    frames = eval_start_frames(eval_env.n_frames, cfg.eval_episodes)
+    ckdir = outdir / "checkpoints"
+
+    class Cb(BaseCallback):
+        def _on_training_start(self):
+            self._last_eval = rows[-1][0] if rows else -math.inf
+            self._last_ck = self.model.num_timesteps
+            self._ep_r, self._ep_n = [], 0
+            self._t = t_start  # wall_s column: cumulative over resumes
+            self.bar = None
+            if cfg.progress:
+                from tqdm import tqdm
+
+                self.bar = tqdm(total=budget, initial=self.model.num_timesteps, unit="step", desc="imitate", dynamic_ncols=True,
+                                mininterval=2.0)
+            if not rows:
+                self._evaluate()
+
+        def _on_step(self):
+            for info in self.locals.get("infos", []):
+                ep = info.get("episode")
+                if ep:
+                    self._ep_r.append(ep["r"] / max(ep["l"], 1))
+            if self.bar is not None:
+                self.bar.update(self.training_env.num_envs)
+            return True
+
+        def _on_rollout_end(self):
+            # the policy changes only at updates, so evaluate/checkpoint on rollout boundaries
+            pass
+
+        def _on_rollout_start(self):
+            n = self.model.num_timesteps
+            if n - self._last_eval >= cfg.eval_every:
+                self._evaluate()
+            if n - self._last_ck >= cfg.checkpoint_every:
+                self.save()
+
+        def _evaluate(self):
+            n = self.model.num_timesteps
+            pred = lambda o: self.model.predict(o, deterministic=True)[0]  # noqa: E731
+            res = evaluate_policy(pred, eval_env, frames, eval_seed)
+            tr = float(np.mean(self._ep_r)) if self._ep_r else float("nan")
+            wall0 = rows[-1][-1] if rows else 0.0
+            rows.append((n, res["eval_reward"], res["eval_d_xpos"], res["eval_d_qpos"], res["eval_d_qvel"], tr,
+                         len(self._ep_r), round(wall0 + time.perf_counter() - self._t, 3)))
+            self._t = time.perf_counter()
+            self._ep_r = []
+            self._last_eval = n
+            self.logger.record("eval/reward_per_step", res["eval_reward"])
+            self.logger.record("eval/d_xpos_mm", res["eval_d_xpos"])
+            write_csv(outdir / "eval.csv", EVAL_COLUMNS, rows)
+            if self.bar is not None:
+                self.bar.set_postfix(eval=f"{res['eval_reward']:.3f}")
+
+        def save(self):
+            ckdir.mkdir(parents=True, exist_ok=True)
+            p = ckdir / f"ppo_{self.model.num_timesteps:09d}.zip"
+            self.model.save(p)
+            tmp = ckdir / "latest.zip.tmp"
+            self.model.save(tmp)
+            os.replace(tmp, ckdir / "latest.zip")
+            self._last_ck = self.model.num_timesteps
+
+        def _on_training_end(self):
+            if not rows or rows[-1][0] != self.model.num_timesteps:
+                self._evaluate()
+            self.save()
+            if self.bar is not None:
+                self.bar.close()
+
+    return Cb()
+
+
+# ----------------------------------------------------------------------------- the experiment
+
+
+class Imitate(Experiment):
+    """Train (or, with ``evaluate``, roll out) a PPO policy that imitates the reference motion with the muscles."""
+
+    name = "imitate"
+    Config = ImitateConfig
+
+    def _run(self, model, config: ImitateConfig, rng, outdir: Path) -> dict:
+        try:
+            import stable_baselines3  # noqa: F401
+            import torch
+        except ImportError as e:  # pragma: no cover
+            raise FlycompileError(f"imitate needs the 'imitate' extra (torch, stable-baselines3, gymnasium): {e}") from None
+        if config.torch_threads:
+            torch.set_num_threads(config.torch_threads)
+        model = resolve_model(model, config, outdir)
+        if config.evaluate is not None:
+            return rollout(model, config, outdir, Path(config.evaluate))
+        return self._train(model, config, rng, outdir)
+
+    def _train(self, model, cfg: ImitateConfig, rng, outdir: Path) -> dict:
+        import torch
+        from stable_baselines3 import PPO
+
+        from ..rl.env import ImitationEnv, TaskOptions
+
+        seed = int(rng.integers(2**31 - 1))
+        kwargs = _task_kwargs(cfg)
+        per_env = max(1, cfg.n_steps // cfg.n_envs)
+        if per_env * cfg.n_envs != cfg.n_steps:
+            raise FlycompileError(f"n_steps {cfg.n_steps} is not a multiple of n_envs {cfg.n_envs}")
+        if cfg.n_steps % cfg.batch_size:
+            raise FlycompileError(f"n_steps {cfg.n_steps} is not a multiple of batch_size {cfg.batch_size}")
+        motion = cfg.motion
+        venv = make_vec_env(model, motion, kwargs, n_envs=cfg.n_envs, vec_env=cfg.vec_env, seed=seed)
+        eval_env = ImitationEnv(model, motion, TaskOptions(**kwargs))
+        ck = outdir / "checkpoints" / "latest.zip"
+        rows: list = []
+        tb = str(outdir / "tb") if cfg.tensorboard else None
+        try:
+            if cfg.resume and ck.is_file():
+                agent = PPO.load(ck, env=venv, device="cpu", tensorboard_log=tb)
+                done = int(agent.num_timesteps)
+                if (outdir / "eval.csv").is_file():
+                    rows = [tuple(int(r[c]) if c in ("step", "train_episodes") else r[c] for c in EVAL_COLUMNS)
+                            for r in read_csv(outdir / "eval.csv") if r["step"] <= done]
+                resumed_from = done
+            else:
+                if cfg.resume:
+                    raise FlycompileError(f"resume: no checkpoint at {ck}")
+                arch = list(cfg.net_arch)
+                agent = PPO("MlpPolicy", venv, learning_rate=cfg.learning_rate, n_steps=per_env,
+                            batch_size=cfg.batch_size, n_epochs=cfg.n_epochs, gamma=cfg.gamma,
+                            gae_lambda=cfg.gae_lambda, clip_range=cfg.clip_range, seed=seed, device="cpu",
+                            tensorboard_log=tb, verbose=0,
+                            policy_kwargs={"net_arch": {"pi": arch, "vf": arch}, "activation_fn": torch.nn.ReLU})
+                done = 0
+                resumed_from = None
+            remaining = cfg.total_steps - done
+            t0 = time.perf_counter()
+            if remaining > 0:
+                cb = _callback(cfg, outdir, eval_env, seed + 7919, rows, t0, cfg.total_steps)
+                agent.learn(remaining, callback=cb, reset_num_timesteps=resumed_from is None,
+                            tb_log_name="ppo", progress_bar=False)
+            wall = time.perf_counter() - t0
+        finally:
+            venv.close()
+        steps = int(agent.num_timesteps) - done
+        final = rows[-1] if rows else None
+        return {"steps": int(agent.num_timesteps), "resumed_from": resumed_from, "seed_sb3": seed,
+                "wall_s": round(wall, 3), "steps_per_s": round(steps / wall, 2) if wall > 0 else None,
+                "final_eval_reward": final[1] if final else None, "evaluations": len(rows),
+                "checkpoint": str(outdir / "checkpoints" / "latest.zip"), "actuation": cfg.actuation,
+                "condition": cfg.condition, "n_envs": cfg.n_envs, "vec_env": cfg.vec_env}
+
+
+# ----------------------------------------------------------------------------- evaluation roll-out
+
+
+def rollout_policy(model, cfg: ImitateConfig, checkpoint: Path, *, start_frame: int = 0, seed: int = 0) -> dict:
+    """Roll the checkpoint's deterministic policy out over the clip from `start_frame`; arrays per control step."""
+    from stable_baselines3 import PPO
+
+    from ..rl.env import ImitationEnv, TaskOptions
+
+    if not Path(checkpoint).is_file():
+        raise FlycompileError(f"evaluate: no checkpoint at {checkpoint}")
+    agent = PPO.load(checkpoint, device="cpu")
+    env = ImitationEnv(model, cfg.motion, TaskOptions(**_task_kwargs(cfg)), seed=seed)
+    obs, _ = env.reset(start_frame=start_frame, noise=cfg.rollout_noise)
+    rec = {k: [] for k in ("t", "q", "qd", "q_ref", "qd_ref", "excitation", "activation", "force", "reward", "xpos",
+                           "xpos_ref")}
+
+    def record(u, r):
+        k = env.frame
+        rec["t"].append(env.reference.t[k])
+        rec["q"].append(env.data.qpos[env.qi].copy()), rec["qd"].append(env.data.qvel[env.vi].copy())
+        rec["q_ref"].append(env.reference.q[k]), rec["qd_ref"].append(env.reference.qd[k])
+        rec["excitation"].append(np.array(u, dtype=float)), rec["activation"].append(env.activation().copy())
+        rec["force"].append(env.muscle_force().copy()), rec["reward"].append(r)
+        rec["xpos"].append(env.body_positions().copy()), rec["xpos_ref"].append(env.reference.xpos[k])
+
+    record(np.zeros(env.n_muscles), float("nan"))
+    done = False
+    while not done:
+        u = agent.predict(obs, deterministic=True)[0]
+        obs, r, done, _, _ = env.step(u)
+        record(np.clip(u, 0, 1), r)
+    out = {k: np.array(v) for k, v in rec.items()}
+    out["dof_names"], out["muscle_names"] = env.dof_names, env.muscle_names
+    return out
+
+
+def write_rollout(tr: dict, outdir: Path, prefix: str = "rollout") -> list[Path]:
+    """trajectory CSV (angles, reference, excitations, activations, forces, reward) and two plots."""
+    dofs, mus = tr["dof_names"], tr["muscle_names"]
+    header = (["time_s", "reward"] + [f"q_{d}" for d in dofs] + [f"qref_{d}" for d in dofs] + [f"qd_{d}" for d in dofs]
+              + [f"qdref_{d}" for d in dofs] + [f"u_{m}" for m in mus] + [f"a_{m}" for m in mus] + [f"F_{m}" for m in mus])
+    rows = [[t, r, *q, *qr, *qd, *qdr, *u, *a, *f] for t, r, q, qr, qd, qdr, u, a, f in zip(
+        tr["t"], tr["reward"], tr["q"], tr["q_ref"], tr["qd"], tr["qd_ref"], tr["excitation"], tr["activation"], tr["force"])]
+    outdir.mkdir(parents=True, exist_ok=True)
+    paths = [outdir / f"{prefix}.csv"]
+    write_csv(paths[0], header, rows)
+    paths += plot_rollout(tr, outdir, prefix)
+    return paths
+
+
+def plot_rollout(tr: dict, outdir: Path, prefix: str, title: str = "") -> list[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    dofs, mus = tr["dof_names"], tr["muscle_names"]
+    fig, axs = plt.subplots(len(dofs), 1, figsize=(7, 1.4 * len(dofs)), sharex=True)
+    for j, ax in enumerate(np.atleast_1d(axs)):
+        ax.plot(tr["t"], np.degrees(tr["q_ref"][:, j]), "k--", lw=1, label="reference")
+        ax.plot(tr["t"], np.degrees(tr["q"][:, j]), "C0", lw=1.2, label="policy")
+        ax.set_ylabel(dofs[j].replace("joint_", "") + " (°)", fontsize=7)
+        ax.tick_params(labelsize=7)
+    np.atleast_1d(axs)[0].legend(fontsize=7, loc="upper right")
+    np.atleast_1d(axs)[-1].set_xlabel("time (s)")
+    fig.suptitle(title or "joint angles: policy vs reference", fontsize=9)
+    fig.tight_layout()
+    p1 = outdir / f"{prefix}_joints.png"
+    fig.savefig(p1, dpi=110, metadata={"Software": None})
+    plt.close(fig)
+    fig, ax = plt.subplots(figsize=(7, 4))
+    im = ax.imshow(tr["activation"].T, aspect="auto", origin="lower", vmin=0, vmax=1, cmap="viridis",
+                   extent=[tr["t"][0], tr["t"][-1], -0.5, len(mus) - 0.5])
+    ax.set_yticks(range(len(mus)), [m[:28] for m in mus], fontsize=6)
+    ax.set_xlabel("time (s)")
+    fig.colorbar(im, ax=ax, label="activation")
+    fig.tight_layout()
+    p2 = outdir / f"{prefix}_activation.png"
+    fig.savefig(p2, dpi=110, metadata={"Software": None})
+    plt.close(fig)
+    return [p1, p2]
+
+
+def rollout(model, cfg: ImitateConfig, outdir: Path, checkpoint: Path) -> dict:
+    tr = rollout_policy(model, cfg, checkpoint)
+    files = write_rollout(tr, outdir)
+    r = tr["reward"][1:]
+    dq = np.abs(tr["q"] - tr["q_ref"])[1:]
+    return {"checkpoint": str(checkpoint), "steps": int(len(r)), "mean_reward": float(np.mean(r)),
+            "rmse_deg": {d: float(np.degrees(np.sqrt(np.mean(dq[:, j] ** 2)))) for j, d in enumerate(tr["dof_names"])},
+            "mean_activation": {m: float(np.mean(tr["activation"][1:, i])) for i, m in enumerate(tr["muscle_names"])},
+            "files": [p.name for p in files]}

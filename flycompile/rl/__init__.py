@@ -1,0 +1,21 @@
+"""Reinforcement learning on compiled models: the imitation task (:mod:`.env`), its gymnasium face
+(:mod:`.gym`, registered on import as ``flycompile/Imitate-v0``) and the passive-property study (:mod:`.study`).
+
+Importing this package registers the gymnasium id if gymnasium is installed (the ``imitate`` extra);
+``gymnasium.make("flycompile.rl:flycompile/Imitate-v0", ...)`` imports it on demand.
+"""
+
+from __future__ import annotations
+
+from .env import ImitationEnv, TaskOptions, imitation_reward, kinematic_targets
+
+ENV_ID = "flycompile/Imitate-v0"
+
+try:  # gymnasium is optional (the `imitate` extra)
+    from .gym import register as _register
+
+    _register()
+except ImportError:  # pragma: no cover - without gymnasium the numpy env still works
+    pass
+
+__all__ = ["ENV_ID", "ImitationEnv", "TaskOptions", "imitation_reward", "kinematic_targets"]

@@ -1,0 +1,171 @@
+"""The imitation task (flycompile.rl.env) and its gymnasium/dm_env faces: reward, observation, episodes, determinism."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from flycompile.errors import FlycompileError
+from flycompile.rl.env import ImitationEnv, TaskOptions, imitation_reward, kinematic_targets
+
+from _data import WALK_CSV  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def env():
+    return ImitationEnv(seed=0)
+
+
+@pytest.fixture(scope="module")
+def core_env():
+    return ImitationEnv(options=TaskOptions(actuation="core"), seed=0)
+
+
+def test_shapes_and_layout(env):
+    obs, info = env.reset(seed=1)
+    assert obs.shape == (env.obs_size,) == (7 + 7 + 12 + 4 * 15 + 1,)
+    assert obs.dtype == np.float32 and np.all(np.isfinite(obs))
+    sl = env.obs_layout
+    assert sum(s.stop - s.start for s in sl.values()) == env.obs_size
+    assert env.n_muscles == 15 and env.n_dof == 7
+    assert 0.0 <= obs[sl["time_left"]][0] <= 1.0
+    obs2, r, term, trunc, info = env.step(np.full(15, 0.2))
+    assert obs2.shape == obs.shape and 0.0 <= r <= 1.0 and not trunc
+    assert set(info) >= {"d_xpos", "d_qpos", "d_qvel", "frame"}
+
+
+def test_reward_is_one_at_the_reference_and_decreases_with_distance(env):
+    ref = env.reference
+    for k in (0, 50, ref.n_frames - 1):
+        env.set_state(k, ref.q[k], ref.qd[k])
+        r, d = env.reward()
+        assert r == 1.0 and d == (0.0, 0.0, 0.0)
+    k = 40
+    rs = []
+    for eps in (0.0, 0.01, 0.05, 0.1, 0.3):
+        env.set_state(k, ref.q[k] + eps, ref.qd[k] + 10 * eps)
+        rs.append(env.reward()[0])
+    assert all(a > b for a, b in zip(rs, rs[1:]))
+
+
+def test_reward_formula():
+    x, xr = np.zeros((4, 3)), np.zeros((4, 3))
+    x[0] = [0.3, 0.4, 0.0]  # 0.5 mm off: mean distance 0.125 mm
+    q, qr = np.array([0.1, -0.1]), np.zeros(2)
+    v, vr = np.array([1.0, 3.0]), np.zeros(2)
+    r, (dx, dq, dv) = imitation_reward(x, q, v, xr, qr, vr)
+    assert (dx, dq, dv) == pytest.approx((0.125, 0.1, 2.0))
+    assert r == pytest.approx((math.exp(-5 * 0.125) + math.exp(-0.5) + math.exp(-6.0)) / 3)
+
+
+def test_targets_are_the_kinematic_replay(env):
+    xr = kinematic_targets(env.mjmodel, env.dof_names, env.reference.q[:3], env.options.bodies)
+    np.testing.assert_array_equal(xr, env.reference.xpos[:3])
+
+
+@pytest.mark.skipif(not WALK_CSV.is_file(), reason="shared walking CSV not available")
+def test_targets_agree_with_the_papers_xpos(env):
+    """The clip's xpos_* (paper's MJCF world: the .osim thorax weld rotated back by +1.57 rad about x)."""
+    from flycompile.motion import read_csv_table
+
+    tab = read_csv_table(WALK_CSV)
+    theirs = np.stack([np.stack([tab.col(f"xpos_{b}_{a}") for a in "xyz"], -1) for b in env.options.bodies], 1)
+    c, s = math.cos(1.57), math.sin(1.57)
+    R = np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
+    ours = env.reference.xpos @ R.T
+    shift = (theirs - ours).reshape(-1, 3).mean(0)
+    err = np.linalg.norm(ours + shift - theirs, axis=-1)
+    assert np.linalg.norm(shift) < 0.03 and err.mean() < 0.04 and err.max() < 0.1  # mm (measured 25 / 62 um)
+
+
+def test_determinism_under_seed():
+    a, b = ImitationEnv(seed=5), ImitationEnv(seed=5)
+    rng = np.random.default_rng(0)
+    acts = rng.uniform(0, 1, (15, 15))
+    oa, _ = a.reset()
+    ob, _ = b.reset()
+    np.testing.assert_array_equal(oa, ob)
+    for u in acts:
+        ra, rb = a.step(u), b.step(u)
+        np.testing.assert_array_equal(ra[0], rb[0])
+        assert ra[1] == rb[1]
+    o1, i1 = a.reset(seed=3)
+    o2, i2 = a.reset(seed=3)
+    assert i1 == i2
+    np.testing.assert_array_equal(o1, o2)
+
+
+def test_start_noise_and_episode_end(env):
+    ref = env.reference
+    dev = []
+    for i in range(300):
+        env.reset(seed=100 + i)
+        q = env.data.qpos[env.qi]
+        inside = (q > env.q_lo + 1e-9) & (q < env.q_hi - 1e-9)
+        dev.append((q - ref.q[env.start_frame])[inside])
+        assert 0 <= env.start_frame <= ref.n_frames - 2
+        assert np.all(q >= env.q_lo) and np.all(q <= env.q_hi)
+    var = np.var(np.concatenate(dev))
+    assert 0.012 < var < 0.024  # 0.02, a little less where the range clips the tails
+    env.reset(start_frame=ref.n_frames - 3, noise=False)
+    np.testing.assert_array_equal(env.data.qpos[env.qi], ref.q[ref.n_frames - 3])
+    assert env.step(np.zeros(15))[2] is False
+    assert env.step(np.zeros(15))[2] is True
+    with pytest.raises(FlycompileError):
+        env.step(np.zeros(15))
+
+
+def test_early_termination():
+    e = ImitationEnv(options=TaskOptions(early_termination=0.999), seed=0)
+    e.reset(start_frame=0)
+    obs, r, term, _, info = e.step(np.zeros(15))
+    assert term and info["early_termination"] and r < 0.999
+
+
+def test_core_actuation_env(core_env):
+    core_env.reset(seed=0, start_frame=10)
+    a0 = core_env.activation().copy()
+    for _ in range(3):
+        obs, r, *_ = core_env.step(np.ones(15))
+    sl = core_env.obs_layout
+    assert np.all(obs[sl["muscle_activation"]] > a0 + 0.5)  # tau_act 0.1 ms: ~saturated after 6 ms
+    assert np.all(obs[sl["muscle_force"]] >= 0) and np.all(np.isfinite(obs))
+
+
+def test_options_are_checked():
+    with pytest.raises(FlycompileError, match="actuation"):
+        TaskOptions(actuation="motor")
+    with pytest.raises(FlycompileError, match="whole number"):
+        TaskOptions(control_hz=300.0)
+
+
+def test_gymnasium_registration_and_check_env(env):
+    import gymnasium
+    from gymnasium.utils.env_checker import check_env
+
+    import flycompile.rl  # noqa: F401 - registers the id
+    from flycompile.paths import default_spec
+    from flycompile.rl.env import default_motion_path
+
+    g = gymnasium.make("flycompile/Imitate-v0", spec=str(default_spec()), motion=str(default_motion_path()),
+                       mjmodel=env.mjmodel)
+    check_env(g.unwrapped, skip_render_check=True)
+    o1, _ = g.reset(seed=11)
+    o2, _ = g.reset(seed=11)
+    np.testing.assert_array_equal(o1, o2)
+    assert g.action_space.shape == (15,) and g.observation_space.shape == o1.shape
+    with pytest.raises(FlycompileError, match="unknown option"):
+        gymnasium.make("flycompile/Imitate-v0", mjmodel=env.mjmodel, actuaton="core")
+
+
+def test_dm_env_face():
+    from flycompile.rl.env import dm_env
+
+    e = dm_env(seed=0)
+    ts = e.reset()
+    assert ts.first() and ts.observation["observations"].shape == e.observation_spec()["observations"].shape
+    ts = e.step(np.zeros(15))
+    assert ts.mid() or ts.last()
