@@ -1,0 +1,86 @@
+"""Benchmark of the fit's candidate evaluation (SO + FD on walking and grooming) on the bundled foreleg.
+
+Per joint (ThC, CTr, FTi) a batch of ``--batch`` random candidates (the spec's own values first) is
+evaluated in one process (one core): geometry, batched static optimisation and lockstep forward dynamics
+at 10 kHz on the fit's default windows (walking: the whole 0.448 s clip; grooming: the first 0.5 s of
+bout 1).  Reported: seconds per candidate evaluation per core (goal <= 0.1 s; the paper ~3.6 s), the
+split into geometry / SO / FD, and evaluations/s with ``--workers`` local processes (chunks of the
+same batch).  The extrapolated wall time of the reference budget (~20,000 evaluations, the paper's
+text) uses the measured parallel rate of the three joints weighted by the paper's populations.
+
+Run:  python benchmarks/bench_fit.py [--batch 40] [--workers 2]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+FORELEG = ROOT / "specs" / "drosophila" / "foreleg.yaml"
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--batch", type=int, default=40)
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--budget", type=int, default=20000)
+    args = ap.parse_args()
+
+    from flycompile import load_model
+    from flycompile.experiments.fit import FitConfig, PAPER_POPULATION
+    from flycompile.fit.params import Ranges
+    from flycompile.fit.problem import EvalSettings, JointEvaluator, Pool, Window, evaluate_population
+
+    model = load_model(FORELEG)
+    cfg = FitConfig()
+    walking = [Window(w.motion, w.start_s, w.duration_s) for w in cfg.walking]
+    grooming = [Window(w.motion, w.start_s, w.duration_s) for w in cfg.grooming]
+    steps = 0
+    out = {"batch": args.batch, "workers": args.workers, "windows": {"walking": [w.model_dump() for w in cfg.walking],
+                                                                      "grooming": [w.model_dump() for w in cfg.grooming]}}
+    pool = Pool(workers=args.workers)
+    rates = {}
+    try:
+        for group in ("ThC", "CTr", "FTi"):
+            t0 = time.perf_counter()
+            ev = JointEvaluator(model, group, walking=walking, grooming=grooming)
+            setup_s = time.perf_counter() - t0
+            steps = sum(int(round((r.motion.t[-1] - r.motion.t[0]) / 1e-4)) for r in ev.refs)
+            rng = np.random.default_rng(0)
+            X = ev.space.xl + (ev.space.xu - ev.space.xl) * rng.random((args.batch, ev.space.n_var))
+            X[0] = ev.space.identity()
+            ev.evaluate(X[:2])  # warm-up
+            t0 = time.perf_counter()
+            r = ev.evaluate(X)
+            serial = time.perf_counter() - t0
+            setup = {"model": model, "group": group, "walking": walking, "grooming": grooming, "ranges": Ranges(),
+                     "settings": EvalSettings()}
+            evaluate_population(pool, f"bench-{group}", setup, X[:2 * args.workers])  # builds the workers' evaluators
+            t0 = time.perf_counter()
+            rp = evaluate_population(pool, f"bench-{group}", setup, X)
+            par = time.perf_counter() - t0
+            assert np.array_equal(rp.F, r.F)
+            rates[group] = args.batch / par
+            out[group] = {"muscles": len(ev.muscle_names), "dofs": len(ev.dofs), "n_var": ev.space.n_var,
+                          "physics_steps_per_evaluation": steps, "setup_s": setup_s,
+                          "seconds_per_evaluation_one_core": serial / args.batch,
+                          "split_s_per_evaluation": {k: v / args.batch for k, v in r.seconds.items()},
+                          "instance_steps_per_s_one_core": steps * args.batch / r.seconds["forward_dynamics"],
+                          "evaluations_per_s_parallel": args.batch / par, "failed": int(r.failed.sum())}
+            print(group, json.dumps(out[group]))
+    finally:
+        pool.close()
+    share = {g: PAPER_POPULATION[g] / sum(PAPER_POPULATION.values()) for g in rates}
+    wall = sum(args.budget * share[g] / rates[g] for g in rates)
+    out["reference_budget"] = {"evaluations": args.budget, "split_by_paper_population": share,
+                               "extrapolated_wall_s": wall, "extrapolated_wall_min": wall / 60}
+    print(json.dumps(out["reference_budget"], indent=1))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,651 @@
+"""Batched evaluation of muscle-parameter candidates (SO → FD on walking and grooming) and the pymoo Problem.
+
+One :class:`JointEvaluator` per joint (muscle ``group``: ThC, CTr, FTi) evaluates a whole population
+(P candidates) as one batch:
+
+1. **Geometry** (vectorised numpy, no MuJoCo call per candidate).  Moving a path point changes the
+   muscle's lengths and moment arms.  The skeleton's pose along each reference motion does not depend
+   on the candidate, so MuJoCo's kinematics is run once per reference frame (``mj_kinematics`` on the
+   joint's compiled MJCF) and its body frames (``xpos``, ``xmat``) and hinge axes (``xaxis``,
+   ``xanchor``) are kept.  A candidate's path point p (body frame) is then at ``x = xpos + xmat·p``;
+   ``L = Σ|x_{k+1} − x_k|``; for a hinge j that moves the point's body, ``∂x/∂q_j = axis_j × (x −
+   anchor_j)`` (MuJoCo's own ``mj_jac`` for hinges), ``∂L/∂q_j = Σ u_k·(∂x_{k+1} − ∂x_k)`` with the
+   unit segment directions u_k, moment arm ``r = −∂L/∂q`` (OpenSim sign) and lengthening speed
+   ``v = −r·qd``.  Exact (tests compare with MuJoCo's ``ten_length``/``ten_J`` on a model whose
+   ``site_pos`` was moved, to 1e-12).
+2. **Static optimisation**, exactly the problem of :func:`flycompile.static_opt.static_optimization`
+   (p = 2, passive muscle forces, the raised lower bounds, the exact L1 penalty ``W`` on torque deficits
+   in units of each DoF's muscle capacity) restricted to the joint's muscles and DoFs — it separates
+   exactly, since a joint's muscles have no moment arm about another joint's DoFs — and solved for all
+   P × T frames at once through its dual: ``max_{|λ|≤W} λ·b + Σ_m min_{lo≤a≤1}(a² − (Gᵀλ)_m a)``, a
+   concave piecewise-quadratic function of ≤ 3 variables per frame, by a projected semismooth Newton
+   method with backtracking (vectorised over frames); the primal is ``a = clip(Gᵀλ/2, lo, 1)``.
+   PIQP (static_opt's solver) on one candidate per call would cost ~0.1 s per behaviour; this costs a
+   few ms per population.  Tests check it against :func:`~flycompile.static_opt.static_optimization`.
+3. **Forward dynamics**, the protocol of :func:`flycompile.experiments.replay.forward_replay` (10 kHz,
+   SO activations as excitations interpolated at sub-interval midpoints, the reference Hill core each
+   physics step, ``mj_step1`` → core force → ``ctrl = −F`` → ``mj_step2``), all candidates in
+   lockstep, each with its own ``MjModel`` copy (``site_pos`` of its moved points) and its own row of
+   core parameters.  **Joint isolation**: the joint's own DoFs are free; the other DoFs follow the
+   reference — their (q, qd) are reset to the reference at every frame and their inverse-dynamics torque
+   (``tau_id − tau_passive``) is applied in between — so a joint's fit does not depend on how well the
+   others are fitted (the paper optimised each joint independently with its own muscles).
+4. **Objectives** per DoF of the joint (Özdil, Ning et al. 2025): MSE (rad²) and 1 − Pearson r between
+   reference and simulated angles over the good reference samples, computed for walking and for
+   grooming (the mean over the grooming windows) and summed, so 2 × n_DoF objectives.
+5. **Failures** (non-finite state, MuJoCo's bad-acceleration warning, |qd| above ``max_speed_rad_s``,
+   |q − q_ref| above ``max_deviation_rad``, non-finite SO) give every objective the value ``penalty``
+   and a logged reason; they never stop a run.
+
+Parallelism (:class:`FitProblem`): the population is split into contiguous chunks, one per worker —
+local processes (``concurrent.futures``, default all cores) or a Dask cluster (``scheduler`` address).
+Each candidate's result is independent of which batch it is evaluated in, so chunking does not change
+results.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import math
+import os
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Optional
+
+import numpy as np
+
+from ..errors import FlycompileError
+from .params import ParamSpace, Ranges
+
+
+# ----------------------------------------------------------------------------- reference data
+
+
+@dataclass(frozen=True)
+class Window:
+    """A reference motion (file) and the part of it used: [start_s, start_s + duration_s) (None: to the end)."""
+
+    motion: str
+    start_s: float = 0.0
+    duration_s: Optional[float] = None
+
+
+def load_window(model, w: Window):
+    from ..motion import Motion, load_motion
+
+    mo = load_motion(w.motion, model)
+    t = np.asarray(mo.t)
+    a = int(np.searchsorted(t, t[0] + w.start_s - 1e-9))
+    b = len(t) if w.duration_s is None else int(np.searchsorted(t, t[0] + w.start_s + w.duration_s - 1e-9))
+    if b - a < 3:
+        raise FlycompileError(f"fit: window {w} of {w.motion} has fewer than 3 frames")
+    return Motion(t=t[a:b] - t[a], q=mo.q[a:b], qd=mo.qd[a:b], qdd=mo.qdd[a:b], mask=mo.mask[a:b],
+                  dof_names=mo.dof_names, source=mo.source, provenance={**mo.provenance, "frames": [a, b]})
+
+
+@dataclass
+class _Ref:
+    """One behaviour window prepared for one joint."""
+
+    kind: str  # "walking" | "grooming"
+    motion: object
+    tau_net: np.ndarray  # (T, n_dof) all DoFs, uN*mm
+    xpos: np.ndarray  # (T, nbody, 3)
+    xmat: np.ndarray  # (T, nbody, 3, 3)
+    axis: np.ndarray  # (T, Dj, 3)
+    anchor: np.ndarray  # (T, Dj, 3)
+    good: np.ndarray  # (T,) bool
+
+
+# ----------------------------------------------------------------------------- batched static optimisation
+
+
+def solve_so_dual(G, b, lo, *, weight: float, iters: int = 40, tol: float = 1e-11, groups=None):
+    """Batched SO of N frames: min Σa² + weight·Σ|s| s.t. G a + s = b, lo ≤ a ≤ 1 (G (N, D, M), b (N, D), lo (N, M)).
+
+    Solved through the dual (see the module docstring).  Returns (a (N, M), λ (N, D), converged (N,)).
+    ``groups`` (N,): the candidate of each frame; the PIQP fallback solves each candidate's frames on their
+    own, so that a candidate's result never depends on the other candidates in the batch (an interior-point
+    solver's tolerance is global to its problem).
+    """
+    N, D, M = G.shape
+    lam = np.zeros((N, D))
+    eye = np.eye(D)
+
+    def primal(lm, Gs, los):
+        c = 0.5 * np.matmul(lm[:, None, :], Gs)[:, 0, :]
+        return c, np.clip(c, los, 1.0)
+
+    def qval(lm, c, a, bs):
+        return np.sum(lm * bs, axis=1) + np.sum(a * a - 2.0 * c * a, axis=1)
+
+    c, a = primal(lam, G, lo)
+    q = qval(lam, c, a, b)
+    conv = np.zeros(N, dtype=bool)
+    idx = np.arange(N)
+    for _ in range(iters):
+        Gi, bi, li, lam_i = G[idx], b[idx], lo[idx], lam[idx]
+        ci, ai = c[idx], a[idx]
+        grad = bi - np.matmul(Gi, ai[:, :, None])[:, :, 0]
+        fixed = ((lam_i >= weight) & (grad > 0)) | ((lam_i <= -weight) & (grad < 0))
+        pg = np.where(fixed, 0.0, grad)
+        done = np.max(np.abs(pg), axis=1) <= tol
+        conv[idx[done]] = True
+        keep = ~done
+        if not np.any(keep):
+            idx = idx[:0]
+            break
+        idx, Gi, bi, li, lam_i, ci, pg, fixed = (v[keep] for v in (idx, Gi, bi, li, lam_i, ci, pg, fixed))
+        free = ((ci > li) & (ci < 1.0)).astype(float)
+        H = 0.5 * np.matmul(Gi * free[:, None, :], np.transpose(Gi, (0, 2, 1)))
+        H += 1e-12 * eye  # no free muscle about a DoF: the dual is linear there; the box and line search take over
+        fm = fixed[:, :, None] | fixed[:, None, :]
+        H = np.where(fm, 0.0, H) + fixed[:, :, None] * eye
+        step = np.linalg.solve(H, pg[:, :, None])[:, :, 0]
+        # trust region: a flat dual direction (infeasible frame) grows λ geometrically towards ±W
+        # instead of jumping to the box and backtracking from there
+        lim = np.maximum(1.0, 4.0 * np.max(np.abs(lam_i), axis=1))
+        big = np.max(np.abs(step), axis=1)
+        step *= np.minimum(1.0, lim / np.where(big > 0, big, 1.0))[:, None]
+        qi = q[idx]
+        t = np.ones(len(idx))
+        new_lam = lam_i.copy()
+        new_c, new_a, new_q = ci.copy(), np.empty_like(ci), qi.copy()
+        pending = np.ones(len(idx), dtype=bool)
+        for _ls in range(60):
+            p = np.flatnonzero(pending)
+            if not len(p):
+                break
+            lt = np.clip(lam_i[p] + t[p, None] * step[p], -weight, weight)
+            cc, aa = primal(lt, Gi[p], li[p])
+            qq = qval(lt, cc, aa, bi[p])
+            ok = qq >= qi[p] + 1e-4 * np.sum(pg[p] * (lt - lam_i[p]), axis=1) - 1e-15 * (1 + np.abs(qi[p]))
+            acc = p[ok]
+            new_lam[acc], new_c[acc], new_a[acc], new_q[acc] = lt[ok], cc[ok], aa[ok], qq[ok]
+            pending[acc] = False
+            t[p[~ok]] *= 0.5
+        # no ascent found: stay (counted as not converged)
+        stay = np.flatnonzero(pending)
+        new_a[stay] = np.clip(new_c[stay], li[stay], 1.0)
+        lam[idx], c[idx], a[idx], q[idx] = new_lam, new_c, new_a, new_q
+    bad = np.flatnonzero(~conv)
+    if len(bad):
+        # the few frames Newton did not settle (infeasible frames whose dual has many kinks): the same QP
+        # by PIQP, the solver of flycompile.static_opt, as one block-diagonal problem
+        gb = np.zeros(len(bad), dtype=int) if groups is None else np.asarray(groups)[bad]
+        for g in np.unique(gb):
+            sel = bad[gb == g]
+            a[sel] = _piqp_frames(G[sel], b[sel], lo[sel], weight)
+    return a, lam, conv
+
+
+def _piqp_frames(G, b, lo, weight):
+    """min Σa² + weight·Σ(s⁺ + s⁻) s.t. G a + s⁺ − s⁻ = b, lo ≤ a ≤ 1, s ≥ 0 for K frames at once (PIQP)."""
+    import piqp
+    import scipy.sparse as sp
+
+    K, D, M = G.shape
+    na, ns = K * M, K * D
+    rows = np.repeat(np.arange(K * D), M)
+    cols = (np.arange(K)[:, None, None] * M + np.arange(M)[None, None, :]).repeat(D, axis=1).ravel()
+    e = np.arange(ns)
+    Aeq = sp.csc_matrix((np.concatenate([G.ravel(), np.ones(ns), -np.ones(ns)]),
+                         (np.concatenate([rows, e, e]), np.concatenate([cols, na + e, na + ns + e]))),
+                        shape=(ns, na + 2 * ns))
+    n = na + 2 * ns
+    diag = np.zeros(n)
+    diag[:na] = 2.0
+    lin = np.concatenate([np.zeros(na), np.full(2 * ns, float(weight))])
+    lb = np.concatenate([lo.ravel(), np.zeros(2 * ns)])
+    ub = np.concatenate([np.ones(na), np.full(2 * ns, np.inf)])
+    solver = piqp.SparseSolver()
+    solver.settings.verbose = False
+    solver.settings.eps_abs = solver.settings.eps_rel = 1e-9
+    solver.settings.max_iter = 500
+    solver.setup(sp.diags(diag, format="csc"), lin, Aeq, b.ravel(), None, None, None, lb, ub)
+    solver.solve()
+    x = np.array(solver.result.x)
+    return np.clip(x[:na].reshape(K, M), lo, 1.0)
+
+
+def static_opt_batch(params, L, V, R, tau_net, *, weight: float = 1e4):
+    """SO for P candidates × T frames of one joint (params fields (P, n); L, V (P, T, n); R (P, T, n, D); tau (T, D)).
+
+    The formulation of :func:`flycompile.static_opt.static_optimization` (module docstring there);
+    returns activations (P, T, n), the number of infeasible frames (P,) and unconverged frames (P,).
+    """
+    from ..muscle import force_coefficients
+
+    P, T, n = L.shape
+    D = R.shape[-1]
+    pe = params.expand_dims(-2)  # (P, 1, n)
+    A, Pf = force_coefficients(pe, L, V)
+    a_min = np.broadcast_to(pe.minimum_activation, (P, 1, n))
+    dead = (Pf < 0) & (A + Pf <= 0)
+    A = np.where(dead, 0.0, A)
+    Pf = np.where(dead, 0.0, Pf)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        a_zero = np.where((Pf < 0) & (A > 0), -Pf / A, -np.inf)
+    lo = np.maximum(a_min, a_zero)
+    raised = lo > a_min
+    Pf = np.where(A > 0, Pf, np.maximum(Pf, 0.0))
+    rhs = tau_net[None] - np.einsum("ptmd,ptm->ptd", R, Pf)
+    G = np.transpose(R * A[..., None], (0, 1, 3, 2))  # (P, T, D, n)
+    cap = np.max(np.sum(np.abs(G), axis=3), axis=1)  # (P, D) each candidate's own capacity, as static_opt
+    scale = np.where(cap > 0, 1.0 / np.where(cap > 0, cap, 1.0), 1.0)
+    Gs = G * scale[:, None, :, None]
+    bs = rhs * scale[:, None, :]
+    a, lam, conv = solve_so_dual(Gs.reshape(P * T, D, n), bs.reshape(P * T, D), lo.reshape(P * T, n), weight=weight,
+                               groups=np.repeat(np.arange(P), T))
+    a = a.reshape(P, T, n)
+    a = np.clip(a, lo, 1.0)
+    at_raised = raised & (a <= lo + 1e-9)
+    a = np.where(at_raised, a_min, a)
+    F = np.maximum(a * A + Pf, 0.0)
+    resid = (tau_net[None] - np.einsum("ptmd,ptm->ptd", R, F)) * scale[:, None, :]
+    infeasible = np.sum(np.max(np.abs(resid), axis=2) > 1e-6, axis=1)
+    return a, infeasible, np.sum(~conv.reshape(P, T), axis=1)
+
+
+# ----------------------------------------------------------------------------- the evaluator
+
+
+@dataclass(frozen=True)
+class EvalSettings:
+    timestep: float = 1e-4
+    updates_per_frame: int = 2
+    max_speed_rad_s: float = 2000.0
+    max_deviation_rad: float = 2 * math.pi
+    penalty: float = 1e3
+    infeasibility_weight: float = 1e4
+
+
+@dataclass
+class EvalResult:
+    F: np.ndarray  # (P, 2*Dj)
+    failed: np.ndarray  # (P,) bool
+    reasons: list  # per candidate: None or str
+    infeasible_frames: np.ndarray  # (P,) SO infeasible frames over all windows
+    q_sim: dict = field(default_factory=dict)  # window index -> (P, T, Dj) (NaN after a failure)
+    seconds: dict = field(default_factory=dict)
+
+
+class JointEvaluator:
+    """Evaluate candidates of one joint's muscles on the reference windows (see the module docstring)."""
+
+    def __init__(self, model, group: str, *, walking: list, grooming: list, ranges: Ranges = Ranges(),
+                 settings: EvalSettings = EvalSettings()):
+        import mujoco
+
+        from ..actuation import CoreForce, compile_for  # noqa: F401  (CoreForce used in forward)
+        from ..dynamics import inverse_dynamics
+        from ..mujoco_util import dof_indices, qpos_indices
+        from ..plugins import CompileOptions
+
+        self.model, self.group, self.settings = model, group, settings
+        names = [m.name for m in model.muscles if m.group == group]
+        if not names:
+            groups = sorted({m.group for m in model.muscles})
+            raise FlycompileError(f"fit: no muscle of group '{group}'. Available groups: {', '.join(groups)}")
+        self.muscle_names = tuple(names)
+        self.space = ParamSpace.build(model, names, ranges)
+        self.sub = dataclasses.replace(model, muscles=tuple(model.muscle(n) for n in names))
+        self.mj = compile_for(self.sub, "core", options=CompileOptions(timestep=settings.timestep))
+        m = self.mj
+        n = len(names)
+        if m.ntendon != n or m.nu != n:
+            raise FlycompileError("fit: the joint's compiled model must have one tendon and actuator per muscle")
+        self.qa = np.array(qpos_indices(m, model.dof_names))
+        self.va = np.array(dof_indices(m, model.dof_names))
+        # path points: (muscle, point) -> site id, body id, local pos
+        self.sites = {}
+        for i, nm in enumerate(names):
+            mu = model.muscle(nm)
+            for k, p in enumerate(mu.path):
+                sname = p.name if p.name.startswith(nm + "-") else f"{nm}-{p.name}"
+                sid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, sname)
+                if sid < 0:
+                    raise FlycompileError(f"fit: compiled MJCF has no site '{sname}'")
+                self.sites[(i, k)] = (sid, int(m.site_bodyid[sid]), np.array(m.site_pos[sid]))
+        self.n_points = [len(model.muscle(nm).path) for nm in names]
+        # which DoFs move which body (hinge j moves its body and every descendant)
+        jb = [int(m.jnt_bodyid[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, d)]) for d in model.dof_names]
+
+        def descends(b, a):
+            while b > 0:
+                if b == a:
+                    return True
+                b = int(m.body_parentid[b])
+            return a == 0
+
+        spanned = []
+        for j, bj in enumerate(jb):
+            for i in range(n):
+                flags = {descends(self.sites[(i, k)][1], bj) for k in range(self.n_points[i])}
+                if len(flags) > 1:
+                    spanned.append(j)
+                    break
+        self.dofs = tuple(spanned)  # indices into model.dof_names
+        self.dof_names = tuple(model.dof_names[j] for j in spanned)
+        self.other = tuple(j for j in range(len(model.dof_names)) if j not in spanned)
+        self.jnt_ids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, model.dof_names[j]) for j in spanned]
+        # moves[(i, k)][jj]: does DoF jj (of the joint) move point k of muscle i
+        self.moves = {key: np.array([descends(v[1], jb[j]) for j in spanned]) for key, v in self.sites.items()}
+        # reference windows
+        self.refs: list[_Ref] = []
+        d = mujoco.MjData(m)
+        for kind, wins in (("walking", walking), ("grooming", grooming)):
+            for w in wins:
+                mo = load_window(model, w)
+                inv = inverse_dynamics(self.sub, mo, mjmodel=m, geometry=False)
+                T = mo.n_frames
+                xpos, xmat = np.empty((T, m.nbody, 3)), np.empty((T, m.nbody, 3, 3))
+                axis, anchor = np.empty((T, len(spanned), 3)), np.empty((T, len(spanned), 3))
+                d.qpos[:] = m.qpos0
+                for t in range(T):
+                    d.qpos[self.qa] = mo.q[t]
+                    mujoco.mj_kinematics(m, d)
+                    xpos[t], xmat[t] = d.xpos, d.xmat.reshape(-1, 3, 3)
+                    axis[t], anchor[t] = d.xaxis[self.jnt_ids], d.xanchor[self.jnt_ids]
+                self.refs.append(_Ref(kind=kind, motion=mo, tau_net=np.array(inv.tau_net), xpos=xpos, xmat=xmat,
+                                      axis=axis, anchor=anchor, good=np.asarray(mo.mask, dtype=bool)))
+        self._table = None
+
+    # ---------------------------------------------------------------- geometry
+
+    def geometry(self, X, ref: _Ref):
+        """Lengths (P, T, n) mm, lengthening speeds (P, T, n) mm/s, moment arms (P, T, n, Dj) mm of candidates X."""
+        X = np.atleast_2d(X)
+        P = len(X)
+        off = self.space.offsets(X)
+        T = ref.xpos.shape[0]
+        n, Dj = len(self.muscle_names), len(self.dofs)
+        L = np.zeros((P, T, n))
+        dL = np.zeros((P, T, n, Dj))
+        for i in range(n):
+            pts = []
+            for k in range(self.n_points[i]):
+                _, b, pos = self.sites[(i, k)]
+                local = np.broadcast_to(pos, (P, 3)) + off.get((i, k), 0.0)  # (P, 3)
+                x = ref.xpos[None, :, b] + np.einsum("tab,pb->pta", ref.xmat[:, b], local)  # (P, T, 3)
+                dx = np.cross(ref.axis[None], x[:, :, None, :] - ref.anchor[None])  # (P, T, Dj, 3)
+                dx = dx * self.moves[(i, k)][None, None, :, None]
+                pts.append((x, dx))
+            for (x0, d0), (x1, d1) in zip(pts[:-1], pts[1:]):
+                seg = x1 - x0
+                ln = np.linalg.norm(seg, axis=-1)
+                u = seg / ln[..., None]
+                L[:, :, i] += ln
+                dL[:, :, i, :] += np.einsum("pta,ptja->ptj", u, d1 - d0)
+        R = -dL
+        qd = ref.motion.qd[:, list(self.dofs)]
+        V = np.einsum("ptmj,tj->ptm", dL, qd)
+        return L, V, R
+
+    # ---------------------------------------------------------------- forward dynamics
+
+    def forward(self, X, params, ref: _Ref, activations):
+        """Lockstep FD of P candidates on one window; returns q (P, T, Dj) (NaN after failure), failure reasons."""
+        import mujoco
+
+        from ..actuation import CoreForce, CurveTable
+        from ..muscle import activation_step
+
+        s = self.settings
+        X = np.atleast_2d(X)
+        P = len(X)
+        m0 = self.mj
+        n = len(self.muscle_names)
+        off = self.space.offsets(X)
+        models, datas = [], []
+        mo = ref.motion
+        qa, va = self.qa, self.va
+        jq = qa[list(self.dofs)]
+        oq, ov = qa[list(self.other)], va[list(self.other)]
+        for p in range(P):
+            mm = copy.copy(m0)
+            for (i, k), o in off.items():
+                sid, _, pos = self.sites[(i, k)]
+                mm.site_pos[sid] = pos + o[p]
+            dd = mujoco.MjData(mm)
+            dd.qpos[:] = mm.qpos0
+            dd.qpos[qa] = mo.q[0]
+            dd.qvel[va] = mo.qd[0]
+            mujoco.mj_forward(mm, dd)
+            models.append(mm)
+            datas.append(dd)
+        if self._table is None:
+            self._table = CurveTable()
+        kernel = CoreForce(params, (P, n), table=self._table)
+        act = np.clip(activations[:, 0, :], params.minimum_activation, 1.0)
+        Lb, Vb, Fb = np.empty((P, n)), np.empty((P, n)), np.empty((P, n))
+        negF = np.empty((P, n))
+        views = [(mm, dd, dd.ten_length[:n], dd.ten_velocity[:n], dd.ctrl[:n], Lb[p], Vb[p], negF[p])
+                 for p, (mm, dd) in enumerate(zip(models, datas))]
+        T = mo.n_frames
+        q_out = np.full((P, T, len(self.dofs)), np.nan)
+        q_out[:, 0] = mo.q[0, list(self.dofs)]
+        reasons = [None] * P
+        alive = list(range(P))
+        dt = float(m0.opt.timestep)
+        t = np.asarray(mo.t)
+        n_frame = np.rint(np.diff(t) / dt).astype(int)
+        bad_acc = int(mujoco.mjtWarning.mjWARN_BADQACC)
+        tau = ref.tau_net
+        step1, step2 = mujoco.mj_step1, mujoco.mj_step2
+        ref_q = mo.q[:, list(self.dofs)]
+        for k in range(T - 1):
+            if not alive:
+                break
+            for p in alive:  # the other joints follow the reference (module docstring, joint isolation)
+                dd = datas[p]
+                dd.qpos[oq] = mo.q[k, list(self.other)]
+                dd.qvel[ov] = mo.qd[k, list(self.other)]
+            nt = int(n_frame[k])
+            cuts = np.linspace(0, nt, s.updates_per_frame + 1).round().astype(int)
+            for j in range(s.updates_per_frame):
+                ns = int(cuts[j + 1] - cuts[j])
+                if ns <= 0:
+                    continue
+                w = 0.5 * (cuts[j] + cuts[j + 1]) / nt
+                u = (1.0 - w) * activations[:, k] + w * activations[:, k + 1]
+                tq = ((1.0 - w) * tau[k] + w * tau[k + 1])[list(self.other)]
+                for p in alive:
+                    datas[p].qfrc_applied[ov] = tq
+                ends = activation_step(params, act[None], u[None], dt * np.arange(1, ns + 1, dtype=float)[:, None, None])
+                a = act
+                live = [views[p] for p in alive]
+                for st in range(ns):
+                    for mm, dd, lv, vv, _, Lr, Vr, _ in live:
+                        step1(mm, dd)
+                        np.copyto(Lr, lv)
+                        np.copyto(Vr, vv)
+                    kernel(Lb, Vb, a, Fb)
+                    np.negative(Fb, out=negF)
+                    for mm, dd, _, _, cv, _, _, nr in live:
+                        np.copyto(cv, nr)
+                        step2(mm, dd)
+                    a = ends[st]
+                act = np.array(a)
+            still = []
+            for p in alive:
+                dd = datas[p]
+                q = dd.qpos[jq]
+                qd = dd.qvel[va[list(self.dofs)]]
+                reason = None
+                if dd.warning[bad_acc].number > 0 or not (np.all(np.isfinite(q)) and np.all(np.isfinite(qd))):
+                    reason = "non-finite state (NaN/Inf or MuJoCo bad-acceleration warning)"
+                elif np.max(np.abs(qd)) > s.max_speed_rad_s:
+                    reason = f"runaway speed |qd| = {float(np.max(np.abs(qd))):.4g} rad/s"
+                elif np.max(np.abs(q - ref_q[k + 1])) > s.max_deviation_rad:
+                    reason = f"runaway angle |q - q_ref| = {float(np.max(np.abs(q - ref_q[k + 1]))):.4g} rad"
+                if reason is not None:
+                    reasons[p] = f"{ref.kind} t = {float(t[k + 1]):.4f} s: {reason}"
+                    continue
+                q_out[p, k + 1] = q
+                still.append(p)
+            alive = still
+        return q_out, reasons
+
+    # ---------------------------------------------------------------- the whole evaluation
+
+    def evaluate(self, X) -> EvalResult:
+        X = np.atleast_2d(np.asarray(X, dtype=float))
+        P = len(X)
+        s = self.settings
+        t0 = time.perf_counter()
+        geo = [self.geometry(X, ref) for ref in self.refs]
+        shortest = np.min(np.stack([g[0].min(axis=1) for g in geo]), axis=0)  # (P, n)
+        params = self.space.muscle_params(self.model, self.space.values(X, shortest))
+        t1 = time.perf_counter()
+        Dj = len(self.dofs)
+        reasons: list = [None] * P
+        infeas = np.zeros(P, dtype=int)
+        per = {"walking": [], "grooming": []}
+        q_sim = {}
+        t_so = t_fd = 0.0
+        for w, (ref, (L, V, R)) in enumerate(zip(self.refs, geo)):
+            ta = time.perf_counter()
+            tau = ref.tau_net[:, list(self.dofs)]
+            a, inf_frames, _ = static_opt_batch(params, L, V, R, tau, weight=s.infeasibility_weight)
+            infeas += inf_frames
+            bad_so = ~np.all(np.isfinite(a), axis=(1, 2))
+            a = np.where(np.isfinite(a), a, 0.0)
+            tb = time.perf_counter()
+            q, rs = self.forward(X, params, ref, a)
+            t_so += tb - ta
+            t_fd += time.perf_counter() - tb
+            q_sim[w] = q
+            for p in range(P):
+                if bad_so[p] and reasons[p] is None:
+                    reasons[p] = f"{ref.kind}: static optimisation gave non-finite activations"
+                if rs[p] is not None and reasons[p] is None:
+                    reasons[p] = rs[p]
+            per[ref.kind].append(window_objectives(ref.motion.q[:, list(self.dofs)], q, ref.good))
+        F = np.zeros((P, 2 * Dj))
+        for kind in ("walking", "grooming"):
+            if per[kind]:
+                F += np.mean(np.stack(per[kind]), axis=0)
+        failed = np.array([r is not None for r in reasons]) | ~np.all(np.isfinite(F), axis=1)
+        for p in np.flatnonzero(failed):
+            if reasons[p] is None:
+                reasons[p] = "non-finite objective"
+        F[failed] = s.penalty
+        return EvalResult(F=F, failed=failed, reasons=reasons, infeasible_frames=infeas, q_sim=q_sim,
+                          seconds={"geometry": t1 - t0, "static_optimization": t_so, "forward_dynamics": t_fd,
+                                   "total": time.perf_counter() - t0})
+
+
+def window_objectives(q_ref, q_sim, good) -> np.ndarray:
+    """(P, 2 D): per DoF MSE (rad²) then per DoF 1 − Pearson r, over the good frames (NaN if the run failed)."""
+    r = q_ref[good]
+    s = q_sim[:, good]
+    mse = np.mean((s - r[None]) ** 2, axis=1)
+    rc = r - r.mean(axis=0)
+    sc = s - s.mean(axis=1, keepdims=True)
+    num = np.sum(sc * rc[None], axis=1)
+    den = np.sqrt(np.sum(sc ** 2, axis=1) * np.sum(rc ** 2, axis=0)[None])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        corr = np.where(den > 0, num / np.where(den > 0, den, 1.0), 0.0)
+    corr = np.where(np.isfinite(mse), corr, np.nan)
+    return np.concatenate([mse, 1.0 - corr], axis=1)
+
+
+# ----------------------------------------------------------------------------- workers
+
+
+_CACHE: dict = {}  # (key, thread id) -> JointEvaluator: built once per worker process / thread
+_CACHE_LOCK = threading.Lock()
+
+
+def evaluate_chunk(key: str, setup: dict, X) -> EvalResult:
+    """Worker entry point: evaluate X with the (cached) evaluator described by ``setup``; q_sim is dropped."""
+    k = (key, threading.get_ident())
+    with _CACHE_LOCK:
+        ev = _CACHE.get(k)
+    if ev is None:
+        ev = JointEvaluator(setup["model"], setup["group"], walking=setup["walking"], grooming=setup["grooming"],
+                            ranges=setup["ranges"], settings=setup["settings"])
+        with _CACHE_LOCK:
+            if len(_CACHE) > 8:
+                _CACHE.clear()
+            _CACHE[k] = ev
+    out = ev.evaluate(X)
+    out.q_sim = {}
+    return out
+
+
+class Pool:
+    """Where chunks run: 'serial', local processes (``workers``) or a Dask scheduler (``address``)."""
+
+    def __init__(self, *, workers: Optional[int] = None, scheduler: Optional[str] = None):
+        self.scheduler = scheduler
+        self.workers = int(workers) if workers else (os.cpu_count() or 1)
+        self._exec = None
+        self._client = None
+        if scheduler:
+            from distributed import Client
+
+            self._client = Client(scheduler)
+            self.workers = max(1, sum(self._client.nthreads().values()))
+        elif self.workers > 1:
+            import multiprocessing as mp
+            from concurrent.futures import ProcessPoolExecutor
+
+            # fork where available: workers start in milliseconds and scripts need no __main__ guard; the
+            # parent holds no MuJoCo threads (MuJoCo steps in the calling thread).  Elsewhere: spawn.
+            ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
+            self._exec = ProcessPoolExecutor(max_workers=self.workers, mp_context=ctx)
+
+    @property
+    def kind(self) -> str:
+        return "dask" if self._client else ("processes" if self._exec else "serial")
+
+    def map(self, key, setup, chunks) -> list:
+        if self._client is not None:
+            fut_setup = self._client.scatter(setup, broadcast=True) if not isinstance(setup, str) else setup
+            futs = [self._client.submit(evaluate_chunk, key, fut_setup, c, pure=False) for c in chunks]
+            return self._client.gather(futs)
+        if self._exec is not None:
+            futs = [self._exec.submit(evaluate_chunk, key, setup, c) for c in chunks]
+            return [f.result() for f in futs]
+        return [evaluate_chunk(key, setup, c) for c in chunks]
+
+    def close(self):
+        if self._exec is not None:
+            self._exec.shutdown(wait=True, cancel_futures=True)
+            self._exec = None
+        if self._client is not None:
+            self._client.close()
+            self._client = None
+
+
+def evaluate_population(pool: Pool, key: str, setup: dict, X) -> EvalResult:
+    """Split X into one contiguous chunk per worker, evaluate, and join (results do not depend on the split)."""
+    X = np.atleast_2d(X)
+    k = max(1, min(pool.workers, len(X)))
+    chunks = [c for c in np.array_split(X, k) if len(c)]
+    parts = pool.map(key, setup, chunks)
+    reasons = []
+    for p in parts:
+        reasons += list(p.reasons)
+    secs = {k2: float(sum(p.seconds.get(k2, 0.0) for p in parts)) for k2 in parts[0].seconds}
+    return EvalResult(F=np.concatenate([p.F for p in parts]), failed=np.concatenate([p.failed for p in parts]),
+                      reasons=reasons, infeasible_frames=np.concatenate([p.infeasible_frames for p in parts]),
+                      seconds=secs)
+
+
+def make_problem(space: ParamSpace, n_obj: int, evaluate):
+    """A pymoo Problem whose ``_evaluate`` calls ``evaluate(X) -> F`` on the whole population at once."""
+    from pymoo.core.problem import Problem
+
+    class FitProblem(Problem):
+        def __init__(self):
+            super().__init__(n_var=space.n_var, n_obj=n_obj, xl=space.xl, xu=space.xu)
+
+        def _evaluate(self, X, out, *args, **kwargs):
+            out["F"] = evaluate(X)
+
+    return FitProblem()

@@ -1,0 +1,185 @@
+"""The `fit` experiment: geometry, batched SO, decoding, failures, parallel backends, checkpoint/resume, fitted spec."""
+
+from __future__ import annotations
+
+import copy
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+pytest.importorskip("pymoo")
+mujoco = pytest.importorskip("mujoco")
+
+from flycompile import load_model  # noqa: E402
+from flycompile.fit.params import Ranges  # noqa: E402
+from flycompile.fit.problem import (EvalSettings, JointEvaluator, Pool, Window, evaluate_population,  # noqa: E402
+                                    static_opt_batch)
+
+ROOT = Path(__file__).resolve().parents[1]
+FORELEG = ROOT / "specs" / "drosophila" / "foreleg.yaml"
+WALK = ROOT / "data" / "motions" / "walking.npz"
+GROOM = ROOT / "data" / "motions" / "grooming_bout1.npz"
+SHORT = dict(walking=[Window(str(WALK), 0.0, 0.03)], grooming=[Window(str(GROOM), 0.0, 0.03)])
+
+
+@pytest.fixture(scope="module")
+def model():
+    return load_model(FORELEG)
+
+
+@pytest.fixture(scope="module")
+def fti(model):
+    return JointEvaluator(model, "FTi", **SHORT)
+
+
+def _random_X(space, n, seed=0):
+    rng = np.random.default_rng(seed)
+    X = space.xl + (space.xu - space.xl) * rng.random((n, space.n_var))
+    X[0] = space.identity()
+    return X
+
+
+def test_joint_muscles_and_dofs(model):
+    ev = JointEvaluator(model, "ThC", walking=[Window(str(WALK), 0.0, 0.01)], grooming=[])
+    assert len(ev.muscle_names) == 7 and ev.dof_names == ("joint_LFCoxa_yaw", "joint_LFCoxa_pitch", "joint_LFCoxa_roll")
+    assert ev.space.n_var == 7 * 7
+    assert len(JointEvaluator(model, "CTr", walking=[Window(str(WALK), 0.0, 0.01)], grooming=[]).muscle_names) == 6
+
+
+def test_geometry_matches_mujoco_with_moved_sites(model):
+    ev = JointEvaluator(model, "ThC", walking=[Window(str(WALK), 0.0, 0.1)], grooming=[],
+                        ranges=Ranges(insertion_half_width_mm=0.01, via_half_width_mm=0.01))
+    X = _random_X(ev.space, 3, seed=1)
+    ref = ev.refs[0]
+    L, V, R = ev.geometry(X, ref)
+    mm = copy.copy(ev.mj)
+    for (i, k), o in ev.space.offsets(X).items():
+        sid, _, pos = ev.sites[(i, k)]
+        mm.site_pos[sid] = pos + o[2]
+    d = mujoco.MjData(mm)
+    dense = np.zeros((mm.ntendon, mm.nv))
+    for t in range(0, ref.motion.n_frames, 7):
+        d.qpos[ev.qa] = ref.motion.q[t]
+        mujoco.mj_fwdPosition(mm, d)
+        mujoco.mju_sparse2dense(dense, d.ten_J, mm.ten_J_rownnz, mm.ten_J_rowadr, mm.ten_J_colind)
+        np.testing.assert_allclose(L[2, t], d.ten_length, atol=1e-12)
+        np.testing.assert_allclose(R[2, t], -dense[:, ev.va[list(ev.dofs)]], atol=1e-12)
+        # a joint's muscles have no moment arm about the other joints' DoFs (SO separates per joint)
+        assert np.max(np.abs(dense[:, ev.va[list(ev.other)]])) < 1e-14
+
+
+def test_decoding_identity_and_length_cap(model, fti):
+    sp = fti.space
+    x = sp.identity()
+    vals = sp.values(x, np.full((1, len(sp.muscles)), 1e3))[0]
+    for i, v in enumerate(sp.muscles):
+        m = model.muscle(v.name)
+        assert tuple(vals[i]) == (m.max_isometric_force, m.max_contraction_velocity, m.optimal_fiber_length,
+                                  m.tendon_slack_length)
+    capped = sp.values(x, np.full((1, len(sp.muscles)), 0.01))[0]
+    assert np.all(capped[:, 2:] <= 0.95 * 0.01 + 1e-18)
+
+
+def test_batched_so_solves_the_static_opt_problem(model):
+    from flycompile.static_opt import static_optimization
+
+    ev = JointEvaluator(model, "CTr", walking=[Window(str(WALK), 0.0, 0.2)], grooming=[])
+    X = _random_X(ev.space, 4, seed=3)
+    ref = ev.refs[0]
+    L, V, R = ev.geometry(X, ref)
+    params = ev.space.muscle_params(model, ev.space.values(X, L.min(axis=1)))
+    tau = ref.tau_net[:, list(ev.dofs)]
+    a, infeasible, _ = static_opt_batch(params, L, V, R, tau)
+    fake = SimpleNamespace(muscle_names=ev.muscle_names, dof_names=ev.dof_names)
+    for p in range(len(X)):
+        geo = SimpleNamespace(muscle_names=ev.muscle_names, lengths=L[p], velocities=V[p], moment_arms=R[p])
+        inv = SimpleNamespace(tau_id=tau, tau_passive=np.zeros_like(tau), geometry=geo)
+        so = static_optimization(fake, ref.motion, inv, geo, params=params[p])
+        assert infeasible[p] == len(so.infeasible)
+        cap = np.array([so.info["dof_capacity_uNmm"][d] for d in ev.dof_names])
+
+        def cost(act):  # the SO objective in static_opt's scaling
+            F = np.maximum(act * so.active_coef + so.passive_force, 0.0)
+            res = (tau - np.einsum("tmd,tm->td", R[p], F)) / cap
+            return np.sum(act ** 2, axis=1) + 1e4 * np.sum(np.abs(res), axis=1), F
+
+        c_ref, F_ref = cost(so.activations)
+        c_ours, F_ours = cost(a[p])
+        assert np.all(c_ours <= c_ref + 1e-5)  # as good as PIQP's solution on every frame
+        feas = np.setdiff1d(np.arange(len(tau)), so.infeasible)
+        np.testing.assert_allclose(np.einsum("tmd,tm->td", R[p], F_ours)[feas], tau[feas],
+                                   atol=1e-6 * cap.max())
+
+
+def test_failing_candidates_are_penalised_and_reported(model):
+    ev = JointEvaluator(model, "FTi", **SHORT, settings=EvalSettings(max_speed_rad_s=1e-3, penalty=123.0))
+    r = ev.evaluate(_random_X(ev.space, 3))
+    assert r.failed.all() and np.all(r.F == 123.0)
+    assert all("runaway speed" in s for s in r.reasons)
+
+
+def test_chunking_and_dask_do_not_change_results(model, fti):
+    distributed = pytest.importorskip("distributed")
+    X = _random_X(fti.space, 5, seed=4)
+    setup = {"model": model, "group": "FTi", **SHORT, "ranges": Ranges(), "settings": EvalSettings()}
+    serial = fti.evaluate(X).F
+    pool = Pool(workers=1)
+    np.testing.assert_array_equal(evaluate_population(pool, "k1", setup, X).F, serial)
+    cluster = distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False, protocol="tcp", host="127.0.0.1",
+                                       dashboard_address=None)
+    try:
+        pool = Pool(scheduler=cluster.scheduler_address)
+        assert pool.kind == "dask" and pool.workers == 2
+        np.testing.assert_array_equal(evaluate_population(pool, "k2", setup, X).F, serial)
+        pool.close()
+    finally:
+        cluster.close()
+
+
+def _cfg(**kw):
+    cfg = {"joints": ["FTi"], "population": {"FTi": 6}, "warmup_generations": 2, "finetune_generations": 2,
+           "walking": [{"motion": str(WALK), "duration_s": 0.03}], "grooming": [{"motion": str(GROOM), "duration_s": 0.03}],
+           "workers": 1, "progress": False, "plots": False, "replay_fitted": False}
+    cfg.update(kw)
+    return cfg
+
+
+def test_resume_after_a_crash_gives_the_uninterrupted_population(model, tmp_path):
+    from flycompile.experiments.fit import Fit
+    from flycompile.fit import checkpoint
+
+    full = Fit().run(model, config=_cfg(), seed=7, outdir=tmp_path / "full")
+    ck_full = checkpoint.load(tmp_path / "full" / "checkpoints" / "FTi.npz")
+
+    class Crash(RuntimeError):
+        pass
+
+    def crash(group, gen):
+        if gen == 2:
+            raise Crash
+
+    exp = Fit()
+    exp.callback = crash
+    with pytest.raises(Crash):
+        exp.run(model, config=_cfg(), seed=7, outdir=tmp_path / "split")
+    assert checkpoint.load(tmp_path / "split" / "checkpoints" / "FTi.npz")["generation"] == 2
+    res = Fit().run(model, config=_cfg(resume=True), seed=7, outdir=tmp_path / "split")
+    ck = checkpoint.load(tmp_path / "split" / "checkpoints" / "FTi.npz")
+    assert ck["generation"] == ck_full["generation"] == 4
+    np.testing.assert_array_equal(ck["X"], ck_full["X"])
+    np.testing.assert_array_equal(ck["F"], ck_full["F"])
+    assert ck["n_evals"] == ck_full["n_evals"]
+    assert res.summary["fit"]["evaluations"] == full.summary["fit"]["evaluations"]
+    # the fitted spec extends the original, carries provenance "fitted" and loads; so does its mirror
+    spec = Path(res.summary["fitted_spec"])
+    text = spec.read_text()
+    assert "extends:" in text and "provenance: fitted" in text
+    fitted = load_model(spec)
+    assert fitted.muscle_names == model.muscle_names
+    comp = res.summary["fit"]["joints"]["FTi"]
+    assert comp["evaluations"] == 6 * 4
+    right = load_model(res.summary["mirrored_spec"])
+    assert right.dof_names[-1] == "joint_RFTibia_pitch"
+    assert (tmp_path / "split" / "pareto_FTi.csv").is_file()
