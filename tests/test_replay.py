@@ -21,11 +21,8 @@ WALKING = ROOT / "data" / "motions" / "walking.npz"
 
 
 @pytest.fixture(scope="module")
-def foreleg():
-    from flycompile.actuation import compile_for
-
-    model = load_model(FORELEG)
-    return model, compile_for(model, "core")
+def foreleg(foreleg_core):
+    return foreleg_core
 
 
 @pytest.fixture(scope="module")

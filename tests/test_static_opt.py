@@ -28,11 +28,8 @@ def _slice(mo, a, b):
 
 
 @pytest.fixture(scope="module")
-def foreleg():
-    from flycompile.actuation import compile_for
-
-    model = load_model(FORELEG)
-    return model, compile_for(model, "core")
+def foreleg(foreleg_core):
+    return foreleg_core
 
 
 @pytest.fixture(scope="module")
