@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 import math
 import os
 import time
@@ -35,7 +34,7 @@ import numpy as np
 from pydantic import Field
 
 from ..errors import FlycompileError
-from ..io import atomic_write_bytes, atomic_write_text
+from ..io import atomic_write_text
 from .base import Experiment, ExperimentConfig
 
 EVAL_COLUMNS = ("step", "eval_reward", "eval_d_xpos", "eval_d_qpos", "eval_d_qvel", "train_reward", "train_episodes",
