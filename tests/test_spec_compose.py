@@ -147,3 +147,24 @@ def test_schema_describes_the_spec_language():
     s = yaml.safe_load(schemas()["spec.schema.json"])
     assert {"units", "bodies", "joints", "muscles", "extends", "mirror"} <= set(s["properties"])
     assert s["additionalProperties"] is False
+
+
+def test_mirrored_foreleg_lands_on_the_papers_right_foreleg(tmp_path):
+    """Cross-check of `mirror:` on real anatomy: the left foreleg reflected through the thorax's sagittal plane
+    (ground xy: the thorax's lateral axis is ground -z) puts the right coxa where the paper's own model has it.
+    The fly is not exactly symmetric: the paper's RF and mirrored LF thorax-coxa joints differ by ~18 um."""
+    from flycompile.importers.osim import import_osim
+    from flycompile.lower import lower
+    from flycompile.spec import Spec
+
+    right = tmp_path / "right.yaml"
+    right.write_text(yaml.safe_dump({"extends": str(ROOT / "specs" / "drosophila" / "foreleg.yaml"),
+                                     "name": "right", "mirror": {"plane": "xy", "rename": [["LF", "RF"]]}}))
+    mirrored = body_transforms(load_model(right))
+    data = import_osim(ROOT / "specs" / "drosophila" / "source" / "flymimic_best_combined.osim",
+                       keep="^(Thorax|RFCoxa)$", units="mm,g,s", mesh_search=[ROOT / "specs" / "drosophila" / "meshes"])
+    paper = body_transforms(lower(Spec.model_validate(data)))
+    gap = np.linalg.norm(mirrored["RFCoxa"][:3, 3] - paper["RFCoxa"][:3, 3])
+    assert gap < 0.03, f"mirrored RF coxa is {gap:.4f} mm from the paper's"
+    left = body_transforms(load_model(ROOT / "specs" / "drosophila" / "foreleg.yaml"))
+    assert np.linalg.norm(left["LFCoxa"][:3, 3] - paper["RFCoxa"][:3, 3]) > 0.3  # the check can fail
