@@ -25,18 +25,9 @@ import numpy as np
 import flycompile
 from flycompile.actuation import CoreActuation, CoreForce, NativeActuation, compile_for, core_params
 from flycompile.muscle import activation_step, tendon_force
+from _timing import best_of  # noqa: E402 (benchmarks/ is the script's folder)
 
 ROOT = Path(__file__).resolve().parent.parent
-
-
-def best(fn, repeats: int) -> float:
-    fn()
-    out = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        out.append(time.perf_counter() - t0)
-    return min(out)
 
 
 def main() -> None:
@@ -56,7 +47,7 @@ def main() -> None:
 
     # -- the fit and its report
     ranges = length_ranges(model)
-    t_fit = best(lambda: [native_muscle_params(m, (ranges[m.name].min, ranges[m.name].max))
+    t_fit = best_of(lambda: [native_muscle_params(m, (ranges[m.name].min, ranges[m.name].max))
                           for m in model.muscles], args.repeats)
     print(f"\nfit of the native muscle parameters: {1e3 * t_fit:.1f} ms for {n} muscles")
     t0 = time.perf_counter()
@@ -79,8 +70,8 @@ def main() -> None:
         a = rng.uniform(p.minimum_activation, 1.0, shape)
         k, out = CoreForce(p, shape), np.empty(shape)
         reps = 2000
-        t_tab = best(lambda: [k(L, V, a, out) for _ in range(reps)], args.repeats) / reps
-        t_ref = best(lambda: [tendon_force(p, a, L, V) for _ in range(200)], args.repeats) / 200
+        t_tab = best_of(lambda: [k(L, V, a, out) for _ in range(reps)], args.repeats) / reps
+        t_ref = best_of(lambda: [tendon_force(p, a, L, V) for _ in range(200)], args.repeats) / 200
         err = np.max(np.abs(k(L, V, a, out) - tendon_force(p, a, L, V)) / p.max_isometric_force)
         print(f"  B={B:3d}: tabulated {1e6 * t_tab:7.1f} us, reference tendon_force {1e6 * t_ref:7.1f} us, "
               f"max |diff| {err:.1e} F_max")
@@ -105,7 +96,7 @@ def main() -> None:
                     for _ in range(steps // hold):
                         act.step(arg, u, hold)
 
-                t = best(run, args.repeats)
+                t = best_of(run, args.repeats)
                 print(f"  {mode:<7} {B:3d} {hold:5d} {steps / t:11.0f} {B * steps / t:17.0f}")
 
     # -- activation dynamics: MuJoCo's explicit Euler vs the exact solution

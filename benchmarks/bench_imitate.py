@@ -21,21 +21,17 @@ import argparse
 import json
 import os
 import time
+from functools import partial
 from pathlib import Path
 
 import numpy as np
 
+from _timing import best_of  # noqa: E402 (benchmarks/ is the script's folder)
+
+best = partial(best_of, warmup=False)  # each timed call is a whole rollout or update: no warm-up run
+
 ROOT = Path(__file__).resolve().parent.parent
 ARCH = [512, 512, 256]
-
-
-def best(fn, repeats: int) -> float:
-    out = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        out.append(time.perf_counter() - t0)
-    return min(out)
 
 
 def env_loop(env, n, policy=None, seed=0):

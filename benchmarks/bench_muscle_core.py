@@ -11,7 +11,6 @@ available, otherwise similar synthetic parameters.  Run:
 
 from __future__ import annotations
 
-import time
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -24,6 +23,7 @@ from flycompile.muscle import (
     muscle_state,
     tendon_force,
 )
+from _timing import best_of  # noqa: E402 (benchmarks/ is the script's folder)
 
 REAL_MODEL = Path("/work/shared/data/model/flymimic_best_combined.osim")
 FIELDS = ("max_isometric_force", "optimal_fiber_length", "tendon_slack_length", "max_contraction_velocity",
@@ -47,16 +47,6 @@ def states(p: MuscleParams, shape: tuple[int, ...], rng) -> tuple[np.ndarray, np
     length = p.tendon_slack_length + rng.uniform(0.5, 1.6, shape) * p.optimal_fiber_length
     speed = rng.uniform(-0.8, 0.8, shape) * p.optimal_fiber_length * p.max_contraction_velocity
     return a, length, speed
-
-
-def best_of(fn, repeats: int = 5) -> float:
-    fn()  # warm-up
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return min(times)
 
 
 def report(label: str, seconds: float, n: int) -> None:

@@ -366,6 +366,15 @@ def _arms(model, moment_arms, q) -> np.ndarray:
     return R
 
 
+def _arm_lookup(model, moment_arms, q):
+    """(poses, arm) where arm(muscle, dof) is that moment arm over the poses: the common start of the checks below."""
+    q = _as_poses(q, len(model.dofs))
+    R = _arms(model, moment_arms, q)
+    mi = {n: i for i, n in enumerate(model.muscle_names)}
+    di = {n: j for j, n in enumerate(model.dof_names)}
+    return q, lambda muscle, dof: R[:, mi[muscle], di[dof]]
+
+
 def sign_violations(model, moment_arms, q, *, actions: Optional[Sequence[tuple[str, str, int]]] = None,
                     ) -> list[SignViolation]:
     """Poses of `q` where a declared action's moment arm has the wrong sign (zero counts as wrong).
@@ -374,13 +383,10 @@ def sign_violations(model, moment_arms, q, *, actions: Optional[Sequence[tuple[s
     DoF order; e.g. ``MujocoMomentArms(model).moment_arms``) or that array for ``q``.
     ``actions`` defaults to :func:`declared_actions` (model).
     """
-    q = _as_poses(q, len(model.dofs))
-    R = _arms(model, moment_arms, q)
-    mi = {n: i for i, n in enumerate(model.muscle_names)}
-    di = {n: j for j, n in enumerate(model.dof_names)}
+    q, arm = _arm_lookup(model, moment_arms, q)
     out = []
     for mus, dof, s in (declared_actions(model) if actions is None else actions):
-        r = R[:, mi[mus], di[dof]]
+        r = arm(mus, dof)
         for k in np.flatnonzero(~(s * r > 0)):
             out.append(SignViolation(mus, dof, s, tuple(float(v) for v in q[k]), float(r[k])))
     return out
@@ -393,13 +399,10 @@ def antagonist_violations(model, moment_arms, q, *, pairs: Optional[Sequence[tup
     Returns (muscle_a, muscle_b, dof, q, r_a, r_b) per failure; ``pairs`` defaults to
     :func:`antagonist_pairs` (model).
     """
-    q = _as_poses(q, len(model.dofs))
-    R = _arms(model, moment_arms, q)
-    mi = {n: i for i, n in enumerate(model.muscle_names)}
-    di = {n: j for j, n in enumerate(model.dof_names)}
+    q, arm = _arm_lookup(model, moment_arms, q)
     out = []
     for a, b, dof in (antagonist_pairs(model) if pairs is None else pairs):
-        ra, rb = R[:, mi[a], di[dof]], R[:, mi[b], di[dof]]
+        ra, rb = arm(a, dof), arm(b, dof)
         for k in np.flatnonzero(~(ra * rb < 0)):
             out.append((a, b, dof, tuple(float(v) for v in q[k]), float(ra[k]), float(rb[k])))
     return out
