@@ -39,6 +39,7 @@ paper's .osim, which has no passive joint forces).  Units: µN·mm (torques), ra
 
 from __future__ import annotations
 
+import contextlib
 import copy
 from dataclasses import dataclass
 from typing import Optional
@@ -89,24 +90,52 @@ def id_mjmodel(mjmodel):
     return m
 
 
+@contextlib.contextmanager
+def _id_settings(m):
+    """`m` set up as :func:`id_mjmodel` does, in place, and restored on exit.
+
+    A copy of the MjModel (mesh data included) costs ~1.4 ms, a quarter of the whole inverse dynamics of
+    a 225-frame clip; the three settings are restored instead.  Not for an MjModel another thread is
+    stepping at the same time."""
+    import mujoco
+
+    saved = (int(m.opt.disableflags), m.tendon_damping.copy(), m.tendon_stiffness.copy())
+    try:
+        m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
+        m.tendon_damping[:] = 0.0
+        m.tendon_stiffness[:] = 0.0
+        yield m
+    finally:
+        m.opt.disableflags = saved[0]
+        m.tendon_damping[:] = saved[1]
+        m.tendon_stiffness[:] = saved[2]
+
+
 def inverse_dynamics(model, motion, *, mjmodel=None, options=None, geometry: bool = True,
                      split_gravity: bool = False) -> InverseDynamics:
     """Inverse dynamics of `motion` (a Motion in `model`'s DoF order) on the compiled MJCF.
 
-    ``mjmodel``: an already compiled ``MjModel`` of `model` (copied, not changed); default:
+    ``mjmodel``: an already compiled ``MjModel`` of `model` (set up for inverse dynamics during the call and
+    restored before it returns); default:
     :func:`flycompile.mujoco_util.compile_mjmodel` with ``options``.  ``geometry``: also read
     the muscles' lengths, speeds and moment arms (needs a tendon per muscle).  ``split_gravity``:
     also compute the gravity part of ``tau_id`` (one more ``mj_rne`` per frame); else NaN.
     """
-    import mujoco
-
-    from .mujoco_util import compile_mjmodel, dof_indices, qpos_indices
+    from .mujoco_util import compile_mjmodel
 
     if tuple(motion.dof_names) != tuple(model.dof_names):
         raise FlycompileError(f"inverse dynamics: the motion's DoFs {list(motion.dof_names)} are not the model's "
                               f"{list(model.dof_names)} (load it with load_motion(path, model))")
     base = mjmodel if mjmodel is not None else compile_mjmodel(model, options=options)
-    m = id_mjmodel(base)
+    with _id_settings(base) as m:
+        return _inverse_dynamics(model, motion, m, geometry=geometry, split_gravity=split_gravity)
+
+
+def _inverse_dynamics(model, motion, m, *, geometry: bool, split_gravity: bool) -> InverseDynamics:
+    import mujoco
+
+    from .mujoco_util import dof_indices, qpos_indices
+
     d = mujoco.MjData(m)
     qa = np.array(qpos_indices(m, model.dof_names))
     va = np.array(dof_indices(m, model.dof_names))
@@ -129,6 +158,7 @@ def inverse_dynamics(model, motion, *, mjmodel=None, options=None, geometry: boo
     L = np.empty((T, M))
     J = np.empty((T, M, n))
     dense = np.zeros((m.ntendon, m.nv))
+    sel = (tids[:, None] * m.nv + va[None, :])  # flat indices of the (muscle, DoF) entries of ten_J
     sparse = hasattr(m, "ten_J_rownnz")  # mujoco >= 4 keeps ten_J's structure in MjModel
     if not split_gravity:
         grav[:] = np.nan
@@ -149,7 +179,7 @@ def inverse_dynamics(model, motion, *, mjmodel=None, options=None, geometry: boo
                 mujoco.mju_sparse2dense(dense, d.ten_J, m.ten_J_rownnz, m.ten_J_rowadr, m.ten_J_colind)
             else:
                 dense[:] = np.asarray(d.ten_J).reshape(m.ntendon, m.nv)
-            J[k] = dense[np.ix_(tids, va)]
+            J[k] = dense.ravel()[sel]
         if not split_gravity:
             continue
         # gravity alone: recursive Newton-Euler at zero velocity and acceleration (positions are current)

@@ -30,12 +30,15 @@ Owns the muscle-redundancy problem of the ``replay`` experiment.  For every fram
   every feasible frame's solution unchanged when W exceeds the constraint's multiplier, and
   minimises the torque deficit elsewhere; frames with slack above ``feasibility_tol`` are reported
   with their residual torque per DoF.
-* Solvers: p = 2 is a convex QP — one sparse, block-diagonal problem over all frames solved by
-  the proximal interior-point solver PIQP (Schwan et al. 2023) to 1e-9, with the activation bounds
-  as native box constraints.  (Measured on the walking clip: OSQP's ADMM needed 5e4–2e5
-  iterations and 10–30 s with the elastic L1 terms; Clarabel solved it in ~20 iterations but
-  0.1 s, the bounds being cone rows; PIQP needs ~57 iterations and ~0.03 s.)  p ≠ 2: one sparse NLP over all frames by
-  SciPy's ``trust-constr`` (exact gradient and diagonal Hessian), started from the p = 2 solution.
+* Solvers (:mod:`flycompile.frame_qp`): p = 2 is a convex QP, block diagonal over the frames (no
+  variable couples two frames), so the batch's solution is exactly the frames' own solutions.
+  ``solver="daqp"`` (default) solves each frame's dense QP by the dual active-set solver DAQP
+  (Arnström et al. 2022), warm-started from the previous frame; ``solver="piqp"`` solves the whole
+  batch as one sparse QP by the proximal interior-point solver PIQP (Schwan et al. 2023) to 1e-9.
+  Measured on the walking clip of the bundled foreleg: DAQP ~5 ms and exact to round-off on its
+  active set; PIQP ~57 iterations and ~22 ms; OSQP's ADMM needed 5e4–2e5 iterations and 10–30 s
+  with the elastic L1 terms; Clarabel ~0.1 s.  p ≠ 2: one sparse NLP over all frames by SciPy's
+  ``trust-constr`` (exact gradient and diagonal Hessian), started from the p = 2 solution.
 """
 
 from __future__ import annotations
@@ -48,6 +51,7 @@ import numpy as np
 
 from .dynamics import MuscleGeometry
 from .errors import FlycompileError
+from .frame_qp import FrameQP, solve_frames
 
 
 def muscle_params(model, names=None):
@@ -130,15 +134,14 @@ def static_optimization(model, motion, inv, geometry: Optional[MuscleGeometry] =
                         passive_muscle_forces: bool = True,
                         reserves: Union[None, float, Mapping[str, float]] = None,
                         infeasibility_weight: float = 1e4, feasibility_tol: float = 1e-6,
-                        eps: float = 1e-9, max_iter: int = 500, params=None) -> StaticOptResult:
-    """Solve static optimisation for every frame of `motion` as one problem (see the module docstring).
+                        eps: float = 1e-9, max_iter: int = 500, params=None, solver: str = "daqp") -> StaticOptResult:
+    """Solve static optimisation for every frame of `motion` (see the module docstring).
 
     `inv` is the :class:`flycompile.dynamics.InverseDynamics` of `motion`; `geometry` its
     :class:`MuscleGeometry` (default: ``inv.geometry``).  ``reserves``: None, one optimal torque (µN·mm) for every DoF, or
-    {DoF: optimal torque} (only those DoFs get one).
+    {DoF: optimal torque} (only those DoFs get one).  ``solver``: ``"daqp"`` or ``"piqp"``
+    (:data:`flycompile.frame_qp.SOLVERS`); both solve the same problem.
     """
-    import scipy.sparse as sp
-
     from .muscle import force_coefficients
 
     t0 = time.perf_counter()
@@ -178,51 +181,28 @@ def static_optimization(model, motion, inv, geometry: Optional[MuscleGeometry] =
     Gs = G * scale[None, :, None]
     bs = rhs * scale[None, :]
     Rres = _reserve_vector(reserves, dofs)
-    use_res = Rres is not None
-    res_dofs = np.flatnonzero(Rres > 0) if use_res else np.array([], dtype=int)
+    res_dofs = np.flatnonzero(Rres > 0) if Rres is not None else np.array([], dtype=int)
     nres = len(res_dofs)
-    elastic = not use_res or nres < D  # DoFs without a reserve stay elastic
-
-    # variable layout per the whole batch: a (T*M) | x (T*nres) | s+ (T*D) | s- (T*D)
-    na, nx = T * M, T * nres
-    ns = T * D if elastic else 0
-    n = na + nx + 2 * ns
-    rows = np.repeat(np.arange(T * D), M)
-    cols = (np.arange(T)[:, None, None] * M + np.arange(M)[None, None, :]).repeat(D, axis=1).ravel()
-    vals = Gs.ravel()
-    keep = vals != 0.0
-    blocks_r, blocks_c, blocks_v = [rows[keep]], [cols[keep]], [vals[keep]]
+    C = None
     if nres:
-        rr = (np.arange(T)[:, None] * D + res_dofs[None, :]).ravel()
-        cc = na + np.arange(T * nres)
-        blocks_r.append(rr)
-        blocks_c.append(cc)
-        blocks_v.append(np.tile(Rres[res_dofs] * scale[res_dofs], T))
-    if elastic:
-        e = np.arange(T * D)
-        blocks_r += [e, e]
-        blocks_c += [na + nx + e, na + nx + ns + e]
-        blocks_v += [np.ones(T * D), -np.ones(T * D)]
-    Aeq = sp.csc_matrix((np.concatenate(blocks_v), (np.concatenate(blocks_r), np.concatenate(blocks_c))),
-                        shape=(T * D, n))
-    lb = np.concatenate([lo.ravel(), np.full(nx, -np.inf), np.zeros(2 * ns)])
-    ub = np.concatenate([np.ones(na), np.full(nx, np.inf), np.full(2 * ns, np.inf)])
-    lin = np.concatenate([np.zeros(na + nx), np.full(2 * ns, float(infeasibility_weight))])
-    if elastic and nres:
-        # DoFs with a reserve need no slack: pin their slack at zero
-        has = np.zeros(D, dtype=bool)
-        has[res_dofs] = True
-        pin = np.tile(has, T)
-        ub[na + nx:na + nx + ns][pin] = 0.0
-        ub[na + nx + ns:][pin] = 0.0
+        C = np.zeros((D, nres))
+        C[res_dofs, np.arange(nres)] = Rres[res_dofs] * scale[res_dofs]
+    elastic = np.ones(D, dtype=bool)
+    elastic[res_dofs] = False  # DoFs with a reserve need no slack
+    qp = FrameQP(Gs, bs, lo, float(infeasibility_weight), C, elastic)
 
-    info: dict = {"frames": T, "muscles": M, "dofs": D, "variables": n, "constraints": T * D,
-                  "raised_lower_bounds": int(raised.sum()), "muscles_without_force": int(dead.sum())}
-    z, status, solver = _solve_qp(Aeq, bs.ravel(), lb, ub, lin, na + nx, eps=eps, max_iter=max_iter, info=info)
+    info: dict = {"frames": T, "muscles": M, "dofs": D, "variables": T * (M + nres + 2 * int(elastic.sum())),
+                  "constraints": T * D, "raised_lower_bounds": int(raised.sum()), "muscles_without_force": int(dead.sum())}
+    sol = solve_frames(qp, solver=solver, eps=eps, max_iter=max_iter)
+    info["qp_iterations"] = int(np.max(sol.iterations, initial=0))
+    info["qp_iterations_total"] = int(np.sum(sol.iterations))
+    if sol.fallback_frames:
+        info["qp_fallback_frames"] = list(sol.fallback_frames)
+    status, solver_name = "solved", sol.solver
+    a, xc = sol.a, sol.x
     if exponent != 2.0:
-        z, status, solver = _solve_nlp(Aeq, bs.ravel(), lb, ub, lin, na + nx, exponent, z, info=info)
+        a, xc, status, solver_name = _solve_nlp(qp, exponent, sol, info=info)
 
-    a = z[:na].reshape(T, M).copy()
     a = np.clip(a, lo, 1.0)
     # a muscle at its raised bound makes no force; report a_min (see docstring)
     at_raised = raised & (a <= lo + 1e-9)
@@ -230,7 +210,7 @@ def static_optimization(model, motion, inv, geometry: Optional[MuscleGeometry] =
     F = np.maximum(a * A + P, 0.0)
     x = np.zeros((T, D))
     if nres:
-        x[:, res_dofs] = z[na:na + nx].reshape(T, nres) * Rres[res_dofs][None, :]
+        x[:, res_dofs] = xc * Rres[res_dofs][None, :]
     mus_tau = np.einsum("tmd,tm->td", R, F)
     residual = inv.tau_id - inv.tau_passive - mus_tau - x
     bad = np.flatnonzero(np.max(np.abs(residual) * scale[None, :], axis=1) > feasibility_tol)
@@ -240,44 +220,24 @@ def static_optimization(model, motion, inv, geometry: Optional[MuscleGeometry] =
     return StaticOptResult(t=np.array(motion.t), muscle_names=names, dof_names=dofs, activations=a, forces=F,
                            active_coef=A, passive_force=P, muscle_torque=mus_tau, reserve_torque=x,
                            residual_torque=residual, infeasible=tuple(int(k) for k in bad), exponent=float(exponent),
-                           solver=solver, status=status, seconds=time.perf_counter() - t0, info=info)
+                           solver=solver_name, status=status, seconds=time.perf_counter() - t0, info=info)
 
 
-def _solve_qp(Aeq, beq, lb, ub, lin, nquad, *, eps, max_iter, info):
-    """min Σ_{k<nquad} z_k² + lin·z  s.t.  Aeq z = beq,  lb ≤ z ≤ ub  (PIQP, proximal interior point)."""
-    import piqp
-    import scipy.sparse as sp
-
-    n = Aeq.shape[1]
-    diag = np.zeros(n)
-    diag[:nquad] = 2.0  # ½ zᵀ P z with P = 2 I gives Σ z²
-    solver = piqp.SparseSolver()
-    st = solver.settings
-    st.verbose = False
-    st.eps_abs = st.eps_rel = eps
-    st.max_iter = int(max_iter)
-    # box bounds go to PIQP's own x_l/x_u (no constraint rows): the KKT system stays small
-    solver.setup(sp.diags(diag, format="csc"), lin, Aeq.tocsc(), beq, None, None, None, lb, ub)
-    status = solver.solve()
-    res = solver.result
-    info["qp_iterations"] = int(res.info.iter)
-    info["qp_solve_s"] = float(res.info.run_time) if hasattr(res.info, "run_time") else None
-    x = np.array(res.x)
-    if status != piqp.PIQP_SOLVED or not np.all(np.isfinite(x)):
-        raise FlycompileError(f"static optimisation: the QP solver (PIQP) stopped with status {status}")
-    info["max_multiplier"] = float(np.max(np.abs(res.y), initial=0.0))
-    return x, str(status).split(".")[-1], f"piqp {piqp.__version__}"
-
-
-def _solve_nlp(Aeq, beq, lb, ub, lin, nquad, p, z0, *, info):
-    """min Σ_{k<nquad} |z_k|^p + lin·z  s.t. the same constraints (SciPy trust-constr), from z0."""
+def _solve_nlp(qp: FrameQP, p, sol, *, info):
+    """min Σ|a|^p + Σ|x|^p + W Σ s subject to the constraints of `qp` (SciPy trust-constr), from the p = 2 solution."""
     import scipy
     import scipy.sparse as sp
     from scipy.optimize import Bounds, LinearConstraint, minimize
 
-    n = Aeq.shape[1]
-    q = np.zeros(n, dtype=bool)
-    q[:nquad] = True
+    from .frame_qp import batch_problem
+
+    N, D, M, K, E = qp.shape
+    hess, lin, Aeq, beq, lb, ub = batch_problem(qp)
+    n = len(lin)
+    q = hess > 0
+    # the p = 2 solution in the batch's variable order [a | s+ | s- | x] per frame
+    sp_, sm = np.maximum(sol.slack, 0.0)[:, qp.elastic_dofs()], np.maximum(-sol.slack, 0.0)[:, qp.elastic_dofs()]
+    z0 = np.concatenate([sol.a, sp_, sm, sol.x], axis=1).ravel()
 
     def f(z):
         zq = np.abs(z[q])
@@ -300,7 +260,8 @@ def _solve_nlp(Aeq, beq, lb, ub, lin, nquad, p, z0, *, info):
                           "maxiter": 3000, "verbose": 0})
     info["nlp_iterations"] = int(r.nit)
     info["nlp_constraint_violation"] = float(r.constr_violation)
-    return np.array(r.x), str(r.message), f"scipy {scipy.__version__} trust-constr"
+    z = np.array(r.x).reshape(N, -1)
+    return z[:, :M], z[:, M + 2 * E:], str(r.message), f"scipy {scipy.__version__} trust-constr"
 
 
 # ----------------------------------------------------------------------------- OpenSim, the peer

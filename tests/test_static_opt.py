@@ -75,7 +75,12 @@ def test_inverse_dynamics_reproduces_the_reference_accelerations(foreleg, walkin
 
     model, m = foreleg
     mo = _slice(walking, 0, 40)
+    before = (int(m.opt.disableflags), m.tendon_damping.copy(), m.tendon_stiffness.copy())
     inv = inverse_dynamics(model, mo, mjmodel=m, split_gravity=True)
+    # the caller's MjModel is set up for ID during the call only (flycompile.dynamics._id_settings)
+    assert int(m.opt.disableflags) == before[0]
+    np.testing.assert_array_equal(m.tendon_damping, before[1])
+    np.testing.assert_array_equal(m.tendon_stiffness, before[2])
     # forward dynamics with the muscles' share applied as a generalised force gives back qdd
     mm = id_mjmodel(m)
     mm.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_ACTUATION)
@@ -176,14 +181,16 @@ def _kkt_violation(model, inv, so, k, reserve=None) -> float:
                  / scale)
 
 
-@pytest.mark.parametrize("case", ["peer-p2", "peer-p3", "bundled-reserves-p2"])
+@pytest.mark.parametrize("case", ["peer-p2", "peer-p3", "bundled-reserves-p2", "peer-p2-piqp", "bundled-reserves-p2-piqp"])
 def test_batch_solution_is_the_per_frame_optimum(foreleg, peer_model, walking, case):
-    exponent = 3.0 if case.endswith("p3") else 2.0
+    exponent = 3.0 if "p3" in case else 2.0
     reserve = 1.0 if "reserves" in case else None
+    solver = "piqp" if case.endswith("piqp") else "daqp"
     model, m = foreleg if case.startswith("bundled") else peer_model
     mo = _slice(walking, 100, 112)
     inv = inverse_dynamics(model, mo, mjmodel=m)
-    so = static_optimization(model, mo, inv, exponent=exponent, reserves=reserve)
+    so = static_optimization(model, mo, inv, exponent=exponent, reserves=reserve, solver=solver)
+    assert so.solver.startswith(solver if exponent == 2.0 else "scipy")
     M = len(model.muscles)
     checked = 0
     for k in range(len(mo.t)):
@@ -207,6 +214,57 @@ def test_batch_solution_is_the_per_frame_optimum(foreleg, peer_model, walking, c
             np.testing.assert_allclose(so.activations[k], ref.x[:M], atol=2e-4 if exponent == 2.0 else 5e-3)
         checked += 1
     assert checked >= 8
+
+
+def _effective_activation(model, so):
+    """Activations with every muscle that makes no force at its raised lower bound put back at that bound
+    (static_optimization reports those at a_min; the force is 0 either way)."""
+    a_min = np.asarray(muscle_params(model).minimum_activation)
+    A, P = so.active_coef, so.passive_force
+    with np.errstate(divide="ignore", invalid="ignore"):
+        lo = np.maximum(a_min, np.where((P < 0) & (A > 0), -P / A, -np.inf))
+    return np.maximum(so.activations, lo)
+
+
+def _so_cost(model, so, reserves, weight=1e4):
+    """The objective of the SO problem at a result: Σa² + Σx² + W·Σ|deficit| in capacity units."""
+    cap = np.array([so.info["dof_capacity_uNmm"][d] for d in model.dof_names])
+    if isinstance(reserves, dict):
+        opt = np.array([reserves.get(dn, np.inf) for dn in model.dof_names])
+    else:
+        opt = np.full(len(model.dof_names), reserves if reserves else np.inf)
+    x = so.reserve_torque / opt
+    return np.sum(_effective_activation(model, so) ** 2, axis=1) + np.sum(np.asarray(x) ** 2, axis=-1) + weight * np.sum(
+        np.abs(so.residual_torque) / cap, axis=1)
+
+
+@pytest.mark.parametrize("reserves", [None, 1.0, {"joint_LFCoxa_yaw": 1.0, "joint_LFTibia_pitch": 0.5}])
+def test_daqp_and_piqp_solve_the_same_problem(foreleg, walking, reserves):
+    """The two solvers of flycompile.frame_qp on the whole walking clip: the same activations and forces, and the
+    active-set solution is never worse than the interior-point one (which stops at its tolerance)."""
+    model, m = foreleg
+    inv = inverse_dynamics(model, walking, mjmodel=m)
+    d = static_optimization(model, walking, inv, reserves=reserves, solver="daqp")
+    p = static_optimization(model, walking, inv, reserves=reserves, solver="piqp")
+    assert d.solver.startswith("daqp") and p.solver.startswith("piqp")
+    assert "qp_fallback_frames" not in d.info
+    assert d.infeasible == p.infeasible
+    ad, ap = _effective_activation(model, d), _effective_activation(model, p)
+    np.testing.assert_allclose(ad, ap, atol=2e-3)
+    assert np.median(np.abs(ad - ap)) < 1e-6
+    np.testing.assert_allclose(d.forces, p.forces, atol=2e-3 * np.abs(p.forces).max())
+    cd, cp = _so_cost(model, d, reserves), _so_cost(model, p, reserves)
+    assert np.all(cd <= cp + 1e-7 * (1 + np.abs(cp)))
+
+
+def test_an_unknown_solver_is_refused_with_the_choices(foreleg, walking):
+    from flycompile.errors import FlycompileError
+
+    model, m = foreleg
+    mo = _slice(walking, 0, 5)
+    inv = inverse_dynamics(model, mo, mjmodel=m)
+    with pytest.raises(FlycompileError, match="daqp"):
+        static_optimization(model, mo, inv, solver="dapq")
 
 
 def test_reserves_make_every_frame_feasible_and_are_reported(foreleg, walking):

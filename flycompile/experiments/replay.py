@@ -77,6 +77,9 @@ class ReplayConfig(ExperimentConfig):
     reserves: Union[None, float, dict[str, float]] = Field(
         default=None, description="reserve actuators: optimal torque (µN·mm) for every DoF, or {DoF: torque}")
     infeasibility_weight: float = Field(default=1e4, gt=0, description="exact-penalty weight on torque deficits")
+    qp_solver: Literal["daqp", "piqp"] = Field(
+        default="daqp", description="the SO QP solver: 'daqp' (dual active set, per frame, warm-started) or 'piqp' "
+                                    "(interior point, the whole batch); the same problem (flycompile.frame_qp)")
     forward: bool = Field(default=True, description="run forward dynamics after SO")
     timestep: float = Field(default=1e-4, gt=0, description="physics timestep, s (1e-4 = 10 kHz)")
     actuation: Literal["core", "native"] = Field(default="core", description="muscle actuation in forward dynamics")
@@ -235,7 +238,8 @@ class ReplayOutput:
 
 
 def replay(model, motion, *, mjmodel=None, exponent: float = 2.0, passive_muscle_forces: bool = True,
-           reserves=None, infeasibility_weight: float = 1e4, forward: bool = True, actuation: str = "core",
+           reserves=None, infeasibility_weight: float = 1e4, qp_solver: str = "daqp", forward: bool = True,
+           actuation: str = "core",
            timestep: float = 1e-4, excitation_updates_per_frame: int = 2, reserves_in_forward: bool = True,
            max_speed_rad_s: float = 2000.0, max_deviation_rad: float = 2 * math.pi,
            progress: bool = False) -> ReplayOutput:
@@ -254,7 +258,7 @@ def replay(model, motion, *, mjmodel=None, exponent: float = 2.0, passive_muscle
     inv = inverse_dynamics(model, motion, mjmodel=mjmodel)
     t1 = time.perf_counter()
     so = static_optimization(model, motion, inv, exponent=exponent, passive_muscle_forces=passive_muscle_forces,
-                             reserves=reserves, infeasibility_weight=infeasibility_weight)
+                             reserves=reserves, infeasibility_weight=infeasibility_weight, solver=qp_solver)
     t2 = time.perf_counter()
     timings.update({"inverse_dynamics_s": t1 - t0, "static_optimization_s": t2 - t1, "id_plus_so_s": t2 - t0})
     fwd = metrics = None
@@ -497,7 +501,7 @@ class Replay(Experiment):
             n_bad = 0
         out = replay(model, mo, exponent=config.exponent, passive_muscle_forces=config.passive_muscle_forces,
                      reserves=config.reserves, infeasibility_weight=config.infeasibility_weight,
-                     forward=config.forward, actuation=config.actuation, timestep=config.timestep,
+                     qp_solver=config.qp_solver, forward=config.forward, actuation=config.actuation, timestep=config.timestep,
                      excitation_updates_per_frame=config.excitation_updates_per_frame,
                      reserves_in_forward=config.reserves_in_forward, max_speed_rad_s=config.max_speed_rad_s,
                      max_deviation_rad=config.max_deviation_rad, progress=config.progress)

@@ -16,12 +16,9 @@ One :class:`JointEvaluator` per joint (muscle ``group``: ThC, CTr, FTi) evaluate
 2. **Static optimisation**, exactly the problem of :func:`flycompile.static_opt.static_optimization`
    (p = 2, passive muscle forces, the raised lower bounds, the exact L1 penalty ``W`` on torque deficits
    in units of each DoF's muscle capacity) restricted to the joint's muscles and DoFs — it separates
-   exactly, since a joint's muscles have no moment arm about another joint's DoFs — and solved for all
-   P × T frames at once through its dual: ``max_{|λ|≤W} λ·b + Σ_m min_{lo≤a≤1}(a² − (Gᵀλ)_m a)``, a
-   concave piecewise-quadratic function of ≤ 3 variables per frame, by a projected semismooth Newton
-   method with backtracking (vectorised over frames); the primal is ``a = clip(Gᵀλ/2, lo, 1)``.
-   PIQP (static_opt's solver) on one candidate per call would cost ~0.1 s per behaviour; this costs a
-   few ms per population.  Tests check it against :func:`~flycompile.static_opt.static_optimization`.
+   exactly, since a joint's muscles have no moment arm about another joint's DoFs — for all P × T frames
+   by the same solver (:mod:`flycompile.frame_qp`: DAQP per frame, warm-started along each candidate's
+   motion).  Tests check it against :func:`~flycompile.static_opt.static_optimization`.
 3. **Forward dynamics**, the protocol of :func:`flycompile.experiments.replay.forward_replay` (10 kHz,
    SO activations as excitations interpolated at sub-interval midpoints, the reference Hill core each
    physics step, ``mj_step1`` → core force → ``ctrl = −F`` → ``mj_step2``), all candidates in
@@ -123,120 +120,15 @@ class _Ref:
 # ----------------------------------------------------------------------------- batched static optimisation
 
 
-def solve_so_dual(G, b, lo, *, weight: float, iters: int = 40, tol: float = 1e-11, groups=None):
-    """Batched SO of N frames: min Σa² + weight·Σ|s| s.t. G a + s = b, lo ≤ a ≤ 1 (G (N, D, M), b (N, D), lo (N, M)).
-
-    Solved through the dual (see the module docstring).  Returns (a (N, M), λ (N, D), converged (N,)).
-    ``groups`` (N,): the candidate of each frame; the PIQP fallback solves each candidate's frames on their
-    own, so that a candidate's result never depends on the other candidates in the batch (an interior-point
-    solver's tolerance is global to its problem).
-    """
-    N, D, M = G.shape
-    lam = np.zeros((N, D))
-    eye = np.eye(D)
-
-    def primal(lm, Gs, los):
-        c = 0.5 * np.matmul(lm[:, None, :], Gs)[:, 0, :]
-        return c, np.clip(c, los, 1.0)
-
-    def qval(lm, c, a, bs):
-        return np.sum(lm * bs, axis=1) + np.sum(a * a - 2.0 * c * a, axis=1)
-
-    c, a = primal(lam, G, lo)
-    q = qval(lam, c, a, b)
-    conv = np.zeros(N, dtype=bool)
-    idx = np.arange(N)
-    for _ in range(iters):
-        Gi, bi, li, lam_i = G[idx], b[idx], lo[idx], lam[idx]
-        ci, ai = c[idx], a[idx]
-        grad = bi - np.matmul(Gi, ai[:, :, None])[:, :, 0]
-        fixed = ((lam_i >= weight) & (grad > 0)) | ((lam_i <= -weight) & (grad < 0))
-        pg = np.where(fixed, 0.0, grad)
-        done = np.max(np.abs(pg), axis=1) <= tol
-        conv[idx[done]] = True
-        keep = ~done
-        if not np.any(keep):
-            idx = idx[:0]
-            break
-        idx, Gi, bi, li, lam_i, ci, pg, fixed = (v[keep] for v in (idx, Gi, bi, li, lam_i, ci, pg, fixed))
-        free = ((ci > li) & (ci < 1.0)).astype(float)
-        H = 0.5 * np.matmul(Gi * free[:, None, :], np.transpose(Gi, (0, 2, 1)))
-        H += 1e-12 * eye  # no free muscle about a DoF: the dual is linear there; the box and line search take over
-        fm = fixed[:, :, None] | fixed[:, None, :]
-        H = np.where(fm, 0.0, H) + fixed[:, :, None] * eye
-        step = np.linalg.solve(H, pg[:, :, None])[:, :, 0]
-        # trust region: a flat dual direction (infeasible frame) grows λ geometrically towards ±W
-        # instead of jumping to the box and backtracking from there
-        lim = np.maximum(1.0, 4.0 * np.max(np.abs(lam_i), axis=1))
-        big = np.max(np.abs(step), axis=1)
-        step *= np.minimum(1.0, lim / np.where(big > 0, big, 1.0))[:, None]
-        qi = q[idx]
-        t = np.ones(len(idx))
-        new_lam = lam_i.copy()
-        new_c, new_a, new_q = ci.copy(), np.empty_like(ci), qi.copy()
-        pending = np.ones(len(idx), dtype=bool)
-        for _ls in range(60):
-            p = np.flatnonzero(pending)
-            if not len(p):
-                break
-            lt = np.clip(lam_i[p] + t[p, None] * step[p], -weight, weight)
-            cc, aa = primal(lt, Gi[p], li[p])
-            qq = qval(lt, cc, aa, bi[p])
-            ok = qq >= qi[p] + 1e-4 * np.sum(pg[p] * (lt - lam_i[p]), axis=1) - 1e-15 * (1 + np.abs(qi[p]))
-            acc = p[ok]
-            new_lam[acc], new_c[acc], new_a[acc], new_q[acc] = lt[ok], cc[ok], aa[ok], qq[ok]
-            pending[acc] = False
-            t[p[~ok]] *= 0.5
-        # no ascent found: stay (counted as not converged)
-        stay = np.flatnonzero(pending)
-        new_a[stay] = np.clip(new_c[stay], li[stay], 1.0)
-        lam[idx], c[idx], a[idx], q[idx] = new_lam, new_c, new_a, new_q
-    bad = np.flatnonzero(~conv)
-    if len(bad):
-        # the few frames Newton did not settle (infeasible frames whose dual has many kinks): the same QP
-        # by PIQP, the solver of flycompile.static_opt, as one block-diagonal problem
-        gb = np.zeros(len(bad), dtype=int) if groups is None else np.asarray(groups)[bad]
-        for g in np.unique(gb):
-            sel = bad[gb == g]
-            a[sel] = _piqp_frames(G[sel], b[sel], lo[sel], weight)
-    return a, lam, conv
-
-
-def _piqp_frames(G, b, lo, weight):
-    """min Σa² + weight·Σ(s⁺ + s⁻) s.t. G a + s⁺ − s⁻ = b, lo ≤ a ≤ 1, s ≥ 0 for K frames at once (PIQP)."""
-    import piqp
-    import scipy.sparse as sp
-
-    K, D, M = G.shape
-    na, ns = K * M, K * D
-    rows = np.repeat(np.arange(K * D), M)
-    cols = (np.arange(K)[:, None, None] * M + np.arange(M)[None, None, :]).repeat(D, axis=1).ravel()
-    e = np.arange(ns)
-    Aeq = sp.csc_matrix((np.concatenate([G.ravel(), np.ones(ns), -np.ones(ns)]),
-                         (np.concatenate([rows, e, e]), np.concatenate([cols, na + e, na + ns + e]))),
-                        shape=(ns, na + 2 * ns))
-    n = na + 2 * ns
-    diag = np.zeros(n)
-    diag[:na] = 2.0
-    lin = np.concatenate([np.zeros(na), np.full(2 * ns, float(weight))])
-    lb = np.concatenate([lo.ravel(), np.zeros(2 * ns)])
-    ub = np.concatenate([np.ones(na), np.full(2 * ns, np.inf)])
-    solver = piqp.SparseSolver()
-    solver.settings.verbose = False
-    solver.settings.eps_abs = solver.settings.eps_rel = 1e-9
-    solver.settings.max_iter = 500
-    solver.setup(sp.diags(diag, format="csc"), lin, Aeq, b.ravel(), None, None, None, lb, ub)
-    solver.solve()
-    x = np.array(solver.result.x)
-    return np.clip(x[:na].reshape(K, M), lo, 1.0)
-
-
-def static_opt_batch(params, L, V, R, tau_net, *, weight: float = 1e4):
+def static_opt_batch(params, L, V, R, tau_net, *, weight: float = 1e4, solver: str = "daqp"):
     """SO for P candidates × T frames of one joint (params fields (P, n); L, V (P, T, n); R (P, T, n, D); tau (T, D)).
 
     The formulation of :func:`flycompile.static_opt.static_optimization` (module docstring there);
-    returns activations (P, T, n), the number of infeasible frames (P,) and unconverged frames (P,).
+    returns activations (P, T, n), the number of infeasible frames (P,) and of frames the active-set solver
+    handed to the interior-point fallback (P,).  Frames are warm-started within a candidate only, so a
+    candidate's activations do not depend on the batch it is evaluated in.
     """
+    from ..frame_qp import FrameQP, solve_frames
     from ..muscle import force_coefficients
 
     P, T, n = L.shape
@@ -258,16 +150,18 @@ def static_opt_batch(params, L, V, R, tau_net, *, weight: float = 1e4):
     scale = np.where(cap > 0, 1.0 / np.where(cap > 0, cap, 1.0), 1.0)
     Gs = G * scale[:, None, :, None]
     bs = rhs * scale[:, None, :]
-    a, lam, conv = solve_so_dual(Gs.reshape(P * T, D, n), bs.reshape(P * T, D), lo.reshape(P * T, n), weight=weight,
-                               groups=np.repeat(np.arange(P), T))
-    a = a.reshape(P, T, n)
+    qp = FrameQP(Gs.reshape(P * T, D, n), bs.reshape(P * T, D), lo.reshape(P * T, n), float(weight))
+    sol = solve_frames(qp, solver=solver, groups=np.repeat(np.arange(P), T))
+    a = sol.a.reshape(P, T, n)
+    unsolved = np.zeros(P * T, dtype=bool)
+    unsolved[list(sol.fallback_frames)] = True
     a = np.clip(a, lo, 1.0)
     at_raised = raised & (a <= lo + 1e-9)
     a = np.where(at_raised, a_min, a)
     F = np.maximum(a * A + Pf, 0.0)
     resid = (tau_net[None] - np.einsum("ptmd,ptm->ptd", R, F)) * scale[:, None, :]
     infeasible = np.sum(np.max(np.abs(resid), axis=2) > 1e-6, axis=1)
-    return a, infeasible, np.sum(~conv.reshape(P, T), axis=1)
+    return a, infeasible, np.sum(unsolved.reshape(P, T), axis=1)
 
 
 # ----------------------------------------------------------------------------- the evaluator
