@@ -274,25 +274,8 @@ def fit_joint(ev, setup, pool, config, group, seed, ckpt_path: Path, *, callback
         bar.close()
     X, F, rank = algo.pop.get("X"), algo.pop.get("F"), algo.pop.get("rank")
     front = np.flatnonzero(rank == 0)
-    Ff = F[front]
-    lo, hi = Ff.min(axis=0), Ff.max(axis=0)
-    span = np.where(hi > lo, hi - lo, 1.0)
-    best = front[int(np.argmin(np.sum((Ff - lo) / span, axis=1)))]
-    # physical values of the compromise (the length cap needs its own geometry)
-    shortest = np.min(np.stack([ev.geometry(X[best:best + 1], r)[0].min(axis=1) for r in ev.refs]), axis=0)
-    vals = space.values(X[best:best + 1], shortest)[0]
-    offs = space.offsets(X[best:best + 1])
-    values_best = {}
-    for i, v in enumerate(space.muscles):
-        mu_ = ev.model.muscle(v.name)
-        path = []
-        for k, p in enumerate(mu_.path):
-            o = offs.get((i, k))
-            pos = np.asarray(p.pos) + (o[0] if o is not None else 0.0)
-            path.append((p.name, p.body, [float(c) for c in pos]))
-        values_best[v.name] = {"max_isometric_force": float(vals[i, 0]), "max_contraction_velocity": float(vals[i, 1]),
-                               "optimal_fiber_length": float(vals[i, 2]), "tendon_slack_length": float(vals[i, 3]),
-                               "path": path}
+    best = compromise_index(F, front)
+    values_best = decode_candidate(ev, X[best])
     names = [f"{kind}_{d}" for kind in ("mse", "one_minus_r") for d in ev.dof_names]
     return {"X": X, "F": F, "rank": rank, "front": front, "best": int(best), "F_best": F[best],
             "values_best": values_best, "history": history, "failures": state["failures"],
@@ -302,6 +285,36 @@ def fit_joint(ev, setup, pool, config, group, seed, ckpt_path: Path, *, callback
 
 
 # ----------------------------------------------------------------------------- files
+
+
+def compromise_index(F, front) -> int:
+    """The compromise of a front: each objective scaled to [0, 1] over the front, the smallest sum (ties: the first)."""
+    Ff = F[front]
+    lo, hi = Ff.min(axis=0), Ff.max(axis=0)
+    span = np.where(hi > lo, hi - lo, 1.0)
+    return int(front[int(np.argmin(np.sum((Ff - lo) / span, axis=1)))])
+
+
+def decode_candidate(ev, x) -> dict:
+    """Physical values of one candidate (decision vector `x`) of evaluator `ev`: {muscle: force, velocity, fibre and
+    slack lengths, path [(point, body, pos)]}.  The length cap needs the candidate's own geometry."""
+    x = np.asarray(x, dtype=float)[None, :]
+    space = ev.space
+    shortest = np.min(np.stack([ev.geometry(x, r)[0].min(axis=1) for r in ev.refs]), axis=0)
+    vals = space.values(x, shortest)[0]
+    offs = space.offsets(x)
+    out = {}
+    for i, v in enumerate(space.muscles):
+        mu_ = ev.model.muscle(v.name)
+        path = []
+        for k, p in enumerate(mu_.path):
+            o = offs.get((i, k))
+            pos = np.asarray(p.pos) + (o[0] if o is not None else 0.0)
+            path.append((p.name, p.body, [float(c) for c in pos]))
+        out[v.name] = {"max_isometric_force": float(vals[i, 0]), "max_contraction_velocity": float(vals[i, 1]),
+                       "optimal_fiber_length": float(vals[i, 2]), "tendon_slack_length": float(vals[i, 3]),
+                       "path": path}
+    return out
 
 
 def _write_pareto(path: Path, ev, res) -> None:
