@@ -6,9 +6,9 @@ at 10 kHz on the fit's default windows (walking: the whole 0.448 s clip; groomin
 bout 1).  Reported: seconds per candidate evaluation per core (goal <= 0.1 s; the paper ~3.6 s), the
 split into geometry / SO / FD, and evaluations/s with ``--workers`` local processes (chunks of the
 same batch).  The extrapolated wall time of the reference budget (~20,000 evaluations, the paper's
-text) uses the measured parallel rate of the three joints weighted by the paper's populations.
+text) uses the measured parallel rate of the three joints weighted by their populations (default the paper's).
 
-Run:  python benchmarks/bench_fit.py [--batch 40] [--workers 2]
+Run:  python benchmarks/bench_fit.py [--batch 40] [--workers 2] [--population '{"ThC": 120, "CTr": 120, "FTi": 220}']
 """
 
 from __future__ import annotations
@@ -29,6 +29,10 @@ def main():
     ap.add_argument("--batch", type=int, default=40)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--budget", type=int, default=20000)
+    ap.add_argument("--population", type=json.loads, default=None,
+                    help='populations that split the budget, JSON (default: the paper\'s {"ThC": 120, "CTr": 40, '
+                         '"FTi": 300}; the bundled fit used {"ThC": 120, "CTr": 120, "FTi": 220})')
+    ap.add_argument("--json", type=Path, help="also write the numbers to this file")
     args = ap.parse_args()
 
     from flycompile import load_model
@@ -75,11 +79,14 @@ def main():
             print(group, json.dumps(out[group]))
     finally:
         pool.close()
-    share = {g: PAPER_POPULATION[g] / sum(PAPER_POPULATION.values()) for g in rates}
+    pops = args.population or PAPER_POPULATION
+    share = {g: pops[g] / sum(pops[h] for h in rates) for g in rates}
     wall = sum(args.budget * share[g] / rates[g] for g in rates)
-    out["reference_budget"] = {"evaluations": args.budget, "split_by_paper_population": share,
+    out["reference_budget"] = {"evaluations": args.budget, "populations": pops, "split_by_population": share,
                                "extrapolated_wall_s": wall, "extrapolated_wall_min": wall / 60}
     print(json.dumps(out["reference_budget"], indent=1))
+    if args.json:
+        args.json.write_text(json.dumps(out, indent=2) + "\n")
 
 
 if __name__ == "__main__":
