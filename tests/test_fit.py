@@ -183,6 +183,27 @@ def test_resume_after_a_crash_gives_the_uninterrupted_population(model, tmp_path
     right = load_model(res.summary["mirrored_spec"])
     assert right.dof_names[-1] == "joint_RFTibia_pitch"
     assert (tmp_path / "split" / "pareto_FTi.csv").is_file()
+    # a checkpoint scored with other objectives is not resumed silently
+    from flycompile.errors import FlycompileError
+
+    with pytest.raises(FlycompileError, match="still_range_deg"):
+        Fit().run(model, config=_cfg(resume=True, still_range_deg=0.0), seed=7, outdir=tmp_path / "split")
+
+
+def test_a_still_dof_has_no_correlation_objective():
+    from flycompile.fit.problem import window_objectives
+
+    rng = np.random.default_rng(0)
+    t = np.linspace(0, 1, 200)
+    ref = np.stack([0.5 * np.sin(2 * np.pi * t), np.radians(1.0) * np.sin(6 * np.pi * t)], axis=1)  # moving, still
+    sim = ref[None] + 0.02 * rng.normal(size=(3, 200, 2))
+    good = np.ones(200, dtype=bool)
+    paper = window_objectives(ref, sim, good)
+    ours = window_objectives(ref, sim, good, still_range=np.radians(5.0))
+    np.testing.assert_array_equal(ours[:, :2], paper[:, :2])  # MSE unchanged
+    np.testing.assert_array_equal(ours[:, 2], paper[:, 2])  # the moving DoF's 1 - r unchanged
+    assert np.all(paper[:, 3] > 0.1)  # noise decorrelates the 2°-peak-to-peak DoF ...
+    assert np.all(ours[:, 3] == 0.0)  # ... which no longer counts
 
 
 def test_fit_with_an_armature_override_writes_it_into_the_fitted_spec(model, tmp_path):

@@ -9,6 +9,9 @@ settings and curriculum), on pymoo's NSGA-II:
   optimal fibre and tendon slack length ×[0.8, 1.2] (capped at 95 % of the shortest MTU length), the
   insertion point within a ±5 µm cube (optionally the via point).
 * **Objectives** per DoF: MSE and 1 − Pearson r of reference vs simulated angles, walking + grooming.
+  A DoF that moves less than ``still_range_deg`` (default 5°) in a window has no 1 − r term from it: the
+  correlation with a nearly still angle is noise (walking CTr roll moves 1.8°).  ``still_range_deg=0``
+  gives the paper's objectives exactly.
 * **Operators** (the paper's table, per joint ThC / CTr / FTi): population 120 / 40 / 300, mutation
   probability 0.7 / 0.7 / 0.5 (polynomial mutation), crossover probability 0.5 / 0.5 / 0.3 (SBX).
   **Curriculum**: ``warmup_generations`` with a conservative distribution index (``warmup_eta`` = 30:
@@ -94,6 +97,9 @@ class FitConfig(ExperimentConfig):
     max_speed_rad_s: float = Field(default=2000.0, gt=0)
     max_deviation_rad: float = Field(default=2 * math.pi, gt=0)
     penalty: float = Field(default=1e3, gt=0, description="every objective of a failed candidate")
+    still_range_deg: float = Field(
+        default=5.0, ge=0, description="a DoF whose reference moves less than this (peak to peak, °) in a window has no "
+                                       "1 − r objective term from that window, only its MSE (0: the paper's objectives)")
     workers: Optional[int] = Field(default=None, ge=1, description="local worker processes (default: all cores)")
     scheduler: Optional[str] = Field(default=None, description="Dask scheduler address (tcp://host:port)")
     resume: bool = Field(default=False, description="continue from the checkpoints in the output folder")
@@ -130,7 +136,7 @@ class Fit(Experiment):
         model = override_passive(model, armature=config.armature)
         settings = EvalSettings(timestep=config.timestep, updates_per_frame=config.excitation_updates_per_frame,
                                 max_speed_rad_s=config.max_speed_rad_s, max_deviation_rad=config.max_deviation_rad,
-                                penalty=config.penalty)
+                                penalty=config.penalty, still_range_deg=config.still_range_deg)
         walking = [Window(w.motion, w.start_s, w.duration_s) for w in config.walking]
         grooming = [Window(w.motion, w.start_s, w.duration_s) for w in config.grooming]
         seeds = [int(s) for s in rng.integers(0, 2 ** 31 - 1, size=len(config.joints))]
@@ -237,6 +243,11 @@ def fit_joint(ev, setup, pool, config, group, seed, ckpt_path: Path, *, callback
         ck = checkpoint.load(ckpt_path)
         if ck["meta"].get("n_var") != space.n_var or ck["meta"].get("pop_size") != pop_size or ck["meta"].get("seed") != seed:
             raise FlycompileError(f"{ckpt_path}: checkpoint of a different problem (n_var, population or seed differ)")
+        # checkpoints from before still_range_deg existed scored with the paper's objectives (= 0)
+        if float(ck["meta"].get("still_range_deg", 0.0)) != float(config.still_range_deg):
+            raise FlycompileError(f"{ckpt_path}: checkpoint scored with still_range_deg="
+                                  f"{ck['meta'].get('still_range_deg', 0.0)}, this run has {config.still_range_deg} "
+                                  f"(set it to match, or start in a new folder)")
         checkpoint.restore(algo, ck)
         state["gen"], state["n_evals"], state["failures"] = ck["generation"], ck["n_evals"], ck["failures"]
         state["n_failed"] = int(ck["meta"].get("n_failed", 0))
@@ -263,6 +274,7 @@ def fit_joint(ev, setup, pool, config, group, seed, ckpt_path: Path, *, callback
         Fp = algo.pop.get("F")
         history.append([state["gen"], state["n_evals"]] + [float(v) for v in Fp.min(axis=0)])
         meta = {"n_var": space.n_var, "pop_size": pop_size, "seed": seed, "n_failed": state.get("n_failed", 0),
+                "still_range_deg": float(config.still_range_deg),
                 "F_identity": state["F_identity"], "seconds": t_prev + time.perf_counter() - t0}
         checkpoint.save(ckpt_path, group=group, generation=state["gen"], algorithm=algo, history=history,
                         failures=state["failures"], n_evals=state["n_evals"], meta=meta)

@@ -29,7 +29,9 @@ One :class:`JointEvaluator` per joint (muscle ``group``: ThC, CTr, FTi) evaluate
    others are fitted (the paper optimised each joint independently with its own muscles).
 4. **Objectives** per DoF of the joint (Özdil, Ning et al. 2025): MSE (rad²) and 1 − Pearson r between
    reference and simulated angles over the good reference samples, computed for walking and for
-   grooming (the mean over the grooming windows) and summed, so 2 × n_DoF objectives.
+   grooming (the mean over the grooming windows) and summed, so 2 × n_DoF objectives.  One departure:
+   a DoF that moves less than ``still_range_deg`` (5°) in a window contributes no 1 − r term from that
+   window (:func:`window_objectives`), only its MSE.
 5. **Failures** (non-finite state, MuJoCo's bad-acceleration warning, |qd| above ``max_speed_rad_s``,
    |q − q_ref| above ``max_deviation_rad``, non-finite SO) give every objective the value ``penalty``
    and a logged reason; they never stop a run.
@@ -175,6 +177,7 @@ class EvalSettings:
     max_deviation_rad: float = 2 * math.pi
     penalty: float = 1e3
     infeasibility_weight: float = 1e4
+    still_range_deg: float = 5.0  # a DoF moving less in a window has no 1 − r term from it (window_objectives)
 
 
 @dataclass
@@ -467,7 +470,8 @@ class JointEvaluator:
                     reasons[p] = f"{ref.kind}: static optimisation gave non-finite activations"
                 if rs[p] is not None and reasons[p] is None:
                     reasons[p] = rs[p]
-            per[ref.kind].append(window_objectives(ref.motion.q[:, list(self.dofs)], q, ref.good))
+            per[ref.kind].append(window_objectives(ref.motion.q[:, list(self.dofs)], q, ref.good,
+                                                   still_range=math.radians(s.still_range_deg)))
         F = np.zeros((P, 2 * Dj))
         for kind in ("walking", "grooming"):
             if per[kind]:
@@ -482,8 +486,14 @@ class JointEvaluator:
                                    "total": time.perf_counter() - t0})
 
 
-def window_objectives(q_ref, q_sim, good) -> np.ndarray:
-    """(P, 2 D): per DoF MSE (rad²) then per DoF 1 − Pearson r, over the good frames (NaN if the run failed)."""
+def window_objectives(q_ref, q_sim, good, *, still_range: float = 0.0) -> np.ndarray:
+    """(P, 2 D): per DoF MSE (rad²) then per DoF 1 − Pearson r, over the good frames (NaN if the run failed).
+
+    A DoF whose reference moves less than ``still_range`` (rad, peak to peak) in this window gets 0 for its
+    1 − r term: the correlation with a nearly constant angle measures its noise, not the movement (the walking
+    clip's CTr roll moves 1.8°, against 12–91° for the other DoFs), and it would pull the search and the
+    compromise away from the DoFs that move.  Its MSE still counts, so it is still held near the reference.
+    """
     r = q_ref[good]
     s = q_sim[:, good]
     mse = np.mean((s - r[None]) ** 2, axis=1)
@@ -494,6 +504,8 @@ def window_objectives(q_ref, q_sim, good) -> np.ndarray:
     with np.errstate(invalid="ignore", divide="ignore"):
         corr = np.where(den > 0, num / np.where(den > 0, den, 1.0), 0.0)
     corr = np.where(np.isfinite(mse), corr, np.nan)
+    still = np.ptp(r, axis=0) < still_range if len(r) else np.zeros(r.shape[1], dtype=bool)
+    corr = np.where(still[None, :] & np.isfinite(corr), 1.0, corr)
     return np.concatenate([mse, 1.0 - corr], axis=1)
 
 
