@@ -6,7 +6,7 @@ member of ``--group``'s final non-dominated front, puts its muscle values into t
 joints' muscles as fitted), replays walking and grooming with the whole leg and writes one CSV row per
 member: its fit objectives, the compromise rules' picks, and the replay's R² and RMSE/range per DoF.
 
-Run:  python scripts/fit_front_replay.py results/fit_foreleg_arm5e-5 --group CTr [-o front_CTr_replay.csv]
+Run:  python scripts/fit_front_replay.py results/fit_foreleg_arm5e-5_ctr120 --group CTr [-o front_CTr_replay.csv]
 """
 
 from __future__ import annotations
