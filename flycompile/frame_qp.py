@@ -109,7 +109,7 @@ def _layout(qp: FrameQP):
 def _unpack(qp: FrameQP, z: np.ndarray):
     N, D, M, K, E = qp.shape
     el = qp.elastic_dofs()
-    a = np.clip(z[:, :M], qp.lo, 1.0)
+    a = np.clip(z[:, :M], qp.lo, 1.0)  # (NaN stays NaN)
     slack = np.zeros((N, D))
     slack[:, el] = z[:, M:M + E] - z[:, M + E:M + 2 * E]
     return a, z[:, M + 2 * E:], slack
@@ -133,7 +133,14 @@ def _solve_daqp(qp: FrameQP, *, groups, max_iter: int) -> FrameSolution:
     fallback = []
     prev = None
     G, b, lo = qp.G, qp.b, qp.lo
+    # a frame with non-finite data (a fit candidate whose geometry broke) has no solution: NaN, and the caller
+    # decides (the fit penalises the candidate; static_optimization refuses)
+    finite = np.all(np.isfinite(G), axis=(1, 2)) & np.all(np.isfinite(b), axis=1) & np.all(np.isfinite(lo), axis=1)
     for k in range(N):
+        if not finite[k]:
+            z[k] = np.nan
+            prev = None
+            continue
         Aeq[:, :M] = G[k]
         bu[ms:] = b[k]
         bl[ms:] = b[k]
@@ -149,7 +156,7 @@ def _solve_daqp(qp: FrameQP, *, groups, max_iter: int) -> FrameSolution:
         z[k] = x
         iters[k] = info["iterations"]
         prev = x
-    bad = np.flatnonzero(~np.all(np.isfinite(z), axis=1))
+    bad = np.flatnonzero(~np.all(np.isfinite(z), axis=1) & finite)
     if len(bad):
         fallback = sorted(set(fallback) | set(bad.tolist()))
     if fallback:

@@ -189,6 +189,11 @@ def static_optimization(model, motion, inv, geometry: Optional[MuscleGeometry] =
         C[res_dofs, np.arange(nres)] = Rres[res_dofs] * scale[res_dofs]
     elastic = np.ones(D, dtype=bool)
     elastic[res_dofs] = False  # DoFs with a reserve need no slack
+    bad_in = np.flatnonzero(~(np.all(np.isfinite(Gs), axis=(1, 2)) & np.all(np.isfinite(bs), axis=1)))
+    if len(bad_in):
+        raise FlycompileError(f"static optimisation: non-finite torques or muscle geometry at {len(bad_in)} frame(s), "
+                              f"first t = {float(np.asarray(motion.t)[bad_in[0]]):.6g} s (frame {int(bad_in[0])}); "
+                              "check the motion's angles and derivatives there")
     qp = FrameQP(Gs, bs, lo, float(infeasibility_weight), C, elastic)
 
     info: dict = {"frames": T, "muscles": M, "dofs": D, "variables": T * (M + nres + 2 * int(elastic.sum())),

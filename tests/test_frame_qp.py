@@ -108,6 +108,36 @@ def test_a_frame_daqp_does_not_finish_goes_to_piqp(monkeypatch):
     np.testing.assert_allclose(s.a, ref.a, atol=1e-5)
 
 
+def test_a_frame_with_non_finite_data_gives_nan_and_the_others_are_solved():
+    qp = _random_qp(n_frames=6, seed=5)
+    G = qp.G.copy()
+    G[3, 0, 0] = np.nan
+    s = solve_frames(FrameQP(G, qp.b, qp.lo, qp.weight))
+    ref = solve_frames(qp)
+    assert np.all(np.isnan(s.a[3])) and s.fallback_frames == ()
+    keep = [0, 1, 2, 4, 5]
+    np.testing.assert_allclose(s.a[keep], ref.a[keep], atol=1e-9)
+
+
+def test_static_optimization_refuses_non_finite_torques_with_the_frame():
+    import dataclasses
+    from pathlib import Path
+
+    from flycompile import load_model
+    from flycompile.dynamics import inverse_dynamics
+    from flycompile.motion import load_motion
+    from flycompile.static_opt import static_optimization
+
+    root = Path(__file__).resolve().parents[1]
+    model = load_model(root / "specs" / "drosophila" / "foreleg.yaml")
+    mo = load_motion(root / "data" / "motions" / "walking.npz", model)
+    inv = inverse_dynamics(model, mo)
+    tau = inv.tau_id.copy()
+    tau[7, 2] = np.nan
+    with pytest.raises(FlycompileError, match="frame 7"):
+        static_optimization(model, mo, dataclasses.replace(inv, tau_id=tau))
+
+
 def test_an_unknown_solver_names_the_choices():
     with pytest.raises(FlycompileError, match="daqp"):
         solve_frames(_random_qp(n_frames=2), solver="osqp")
