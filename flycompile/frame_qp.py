@@ -22,11 +22,11 @@ exactly the tuple of the frames' own solutions.  Two real solvers:
   so each frame is warm-started from the previous frame's solution of the same sequence (``groups``:
   a new group starts cold, so a candidate's result never depends on its neighbours in a batch).  The
   Hessian is singular on the slacks; DAQP's proximal-point outer iterations handle that exactly
-  (``eps_prox`` automatic).  Measured on the 225-frame walking clip of the bundled foreleg: ~5 ms,
-  against ~22 ms for PIQP on the batch, with a lower objective on every frame where they differ.
+  (``eps_prox`` automatic).  Measured on the 225-frame walking clip of the bundled foreleg: 5–7 ms,
+  against 22–39 ms for PIQP on the batch, and never a higher objective (tests/test_static_opt.py).
 * ``piqp``: the batch as one sparse block-diagonal QP by PIQP (Schwan et al. 2023, proximal
   interior point) to 1e-9, the activation bounds as native box constraints.  Kept as the
-  cross-check and as the fallback for a frame DAQP does not finish (never seen on the bundled data).
+  cross-check and as the fallback for a frame DAQP does not finish (none on the bundled walking clip).
 """
 
 from __future__ import annotations

@@ -35,8 +35,8 @@ Owns the muscle-redundancy problem of the ``replay`` experiment.  For every fram
   ``solver="daqp"`` (default) solves each frame's dense QP by the dual active-set solver DAQP
   (Arnström et al. 2022), warm-started from the previous frame; ``solver="piqp"`` solves the whole
   batch as one sparse QP by the proximal interior-point solver PIQP (Schwan et al. 2023) to 1e-9.
-  Measured on the walking clip of the bundled foreleg: DAQP ~5 ms and exact to round-off on its
-  active set; PIQP ~57 iterations and ~22 ms; OSQP's ADMM needed 5e4–2e5 iterations and 10–30 s
+  Measured on the walking clip of the bundled foreleg: DAQP 5–7 ms, exact to round-off on its
+  active set; PIQP 30–60 iterations and 22–39 ms; OSQP's ADMM needed 5e4–2e5 iterations and 10–30 s
   with the elastic L1 terms; Clarabel ~0.1 s.  p ≠ 2: one sparse NLP over all frames by SciPy's
   ``trust-constr`` (exact gradient and diagonal Hessian), started from the p = 2 solution.
 """
