@@ -79,14 +79,19 @@ class InverseDynamics:
         return self.tau_id - self.tau_passive
 
 
-def id_mjmodel(mjmodel):
-    """A copy of a compiled MjModel set up for inverse dynamics as described in the module docstring."""
+def _set_up_for_id(m) -> None:
+    """The inverse-dynamics settings of the module docstring, in place: no constraints, no tendon springs or dampers."""
     import mujoco
 
-    m = copy.copy(mjmodel)
     m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
     m.tendon_damping[:] = 0.0
     m.tendon_stiffness[:] = 0.0
+
+
+def id_mjmodel(mjmodel):
+    """A copy of a compiled MjModel set up for inverse dynamics as described in the module docstring."""
+    m = copy.copy(mjmodel)
+    _set_up_for_id(m)
     return m
 
 
@@ -97,13 +102,9 @@ def _id_settings(m):
     A copy of the MjModel (mesh data included) costs ~1.4 ms, a quarter of the whole inverse dynamics of
     a 225-frame clip; the three settings are restored instead.  Not for an MjModel another thread is
     stepping at the same time."""
-    import mujoco
-
     saved = (int(m.opt.disableflags), m.tendon_damping.copy(), m.tendon_stiffness.copy())
     try:
-        m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
-        m.tendon_damping[:] = 0.0
-        m.tendon_stiffness[:] = 0.0
+        _set_up_for_id(m)
         yield m
     finally:
         m.opt.disableflags = saved[0]
