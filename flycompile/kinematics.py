@@ -3,17 +3,22 @@
 Independent of both engines, so that MJCF and .osim output can each be checked
 against the same reference.  Rotations are body-fixed X-Y-Z sequences as in
 OpenSim's PhysicalOffsetFrame orientation and CustomJoint SpatialTransform.
+
+Products and norms go through :mod:`flycompile.fixedorder` (``mul``, ``apply``, ``dot``,
+``norm``, re-exported here), so compiled files are byte-identical on every CPU.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from .fixedorder import apply, dot, mul, norm  # noqa: F401  (public here too)
+
 
 def axis_angle_matrix(axis, angle: float) -> np.ndarray:
     """Rodrigues' rotation matrix about a unit axis."""
     a = np.asarray(axis, dtype=float)
-    a = a / np.linalg.norm(a)
+    a = a / norm(a)
     x, y, z = a
     c, s = np.cos(angle), np.sin(angle)
     C = 1 - c
@@ -27,7 +32,7 @@ def axis_angle_matrix(axis, angle: float) -> np.ndarray:
 def euler_xyz_matrix(angles) -> np.ndarray:
     """R = Rx(a) · Ry(b) · Rz(c): body-fixed X-Y-Z (OpenSim's orientation convention)."""
     a, b, c = angles
-    return axis_angle_matrix((1, 0, 0), a) @ axis_angle_matrix((0, 1, 0), b) @ axis_angle_matrix((0, 0, 1), c)
+    return mul(mul(axis_angle_matrix((1, 0, 0), a), axis_angle_matrix((0, 1, 0), b)), axis_angle_matrix((0, 0, 1), c))
 
 
 def matrix_to_quat(R: np.ndarray) -> np.ndarray:
@@ -46,7 +51,7 @@ def matrix_to_quat(R: np.ndarray) -> np.ndarray:
     else:
         s = np.sqrt(1.0 + R[2, 2] - R[0, 0] - R[1, 1]) * 2
         q = np.array([(R[1, 0] - R[0, 1]) / s, (R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, 0.25 * s])
-    q /= np.linalg.norm(q)
+    q /= norm(q)
     return q if q[0] >= 0 else -q
 
 
@@ -67,7 +72,7 @@ def transform(R: np.ndarray, t) -> np.ndarray:
 
 def inv_transform(T: np.ndarray) -> np.ndarray:
     R, t = T[:3, :3], T[:3, 3]
-    return transform(R.T, -R.T @ t)
+    return transform(R.T, -apply(R.T, t))
 
 
 def pose_matrix(pose) -> np.ndarray:
@@ -79,8 +84,8 @@ def joint_transform(joint, q) -> np.ndarray:
     """Parent-body → child-body transform of a Joint at coordinates q (one per DoF)."""
     X = np.eye(3)
     for d, qi in zip(joint.dofs, q):
-        X = X @ axis_angle_matrix(d.axis, qi)
-    return pose_matrix(joint.parent_frame) @ transform(X, (0, 0, 0)) @ inv_transform(pose_matrix(joint.child_frame))
+        X = mul(X, axis_angle_matrix(d.axis, qi))
+    return mul(mul(pose_matrix(joint.parent_frame), transform(X, (0, 0, 0))), inv_transform(pose_matrix(joint.child_frame)))
 
 
 def body_transforms(model, q=None) -> dict[str, np.ndarray]:
@@ -90,14 +95,14 @@ def body_transforms(model, q=None) -> dict[str, np.ndarray]:
     k = 0
     for j in model.joints:
         n = len(j.dofs)
-        out[j.child] = out[j.parent] @ joint_transform(j, q[k:k + n])
+        out[j.child] = mul(out[j.parent], joint_transform(j, q[k:k + n]))
         k += n
     return out
 
 
 def point_world(Ts: dict, body: str, pos) -> np.ndarray:
     T = Ts[body]
-    return T[:3, :3] @ np.asarray(pos, dtype=float) + T[:3, 3]
+    return apply(T[:3, :3], pos) + T[:3, 3]
 
 
 def path_length(Ts: dict, path) -> float:

@@ -6,6 +6,7 @@ import numpy as np
 
 from . import model as M
 from .spec import Frame, Spec, value_of
+from .fixedorder import norm
 from .units import Converter
 
 
@@ -63,7 +64,7 @@ def lower(spec: Spec, *, source: str = "") -> M.Model:
         dofs = []
         for d in j.dofs:
             axis = np.asarray(d.axis, dtype=float)
-            axis = axis / np.linalg.norm(axis)
+            axis = axis / norm(axis)  # fixed-order sum: the same bits on every CPU
             dofs.append(M.Dof(
                 name=d.name, joint=j.name, axis=tuple(float(x) for x in axis),
                 range=(float(cv.angle(d.range[0])), float(cv.angle(d.range[1]))),

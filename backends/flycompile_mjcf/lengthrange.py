@@ -13,7 +13,8 @@ its length; a DoF that is not clamped is sampled over its declared range too):
    the muscle's path points up to their lowest common ancestor.
 2. *Global sampling* of the box ``[q_min, q_max]^k`` of those k DoFs, vectorised numpy
    forward kinematics (independent of flycompile.kinematics' per-pose loop, but the same
-   composition ``parent · parent_frame · R(a1,q1)·R(a2,q2)·R(a3,q3) · child_frame⁻¹``):
+   composition ``parent · parent_frame · R(a1,q1)·R(a2,q2)·R(a3,q3) · child_frame⁻¹``; products
+   by ``flycompile.kinematics.mul``/``apply``, summed in a fixed order, not by the CPU's BLAS kernel):
    all 2^k corners (path lengths of straight segments are often extremal at corners),
    the box centre and face centres, and a Halton sequence of ``samples``
    points (a Halton sequence: deterministic).
@@ -46,6 +47,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from flycompile.errors import FlycompileError
+from flycompile.fixedorder import apply, mul, norm
 from flycompile.model import GROUND
 
 _FD_STEP = 1e-6  # rad; central differences, truncation ~ h^2 * L''' ~ 1e-13 mm
@@ -68,7 +70,7 @@ class LengthRange:
 
 def _rot_batch(axis, angles: np.ndarray) -> np.ndarray:
     """Rodrigues rotation matrices (N, 3, 3) about one fixed unit axis for N angles."""
-    x, y, z = np.asarray(axis, dtype=float) / np.linalg.norm(axis)
+    x, y, z = np.asarray(axis, dtype=float) / norm(axis)
     c, s = np.cos(angles), np.sin(angles)
     C = 1.0 - c
     R = np.empty(angles.shape + (3, 3))
@@ -125,16 +127,16 @@ class _Chain:
             Pf = j.parent_frame.matrix()
             Rc = j.child_frame.matrix()
             # frame after the parent offset: parent · parent_frame
-            Rj = Rp @ Pf
-            tj = tp + Rp @ np.asarray(j.parent_frame.translation, dtype=float)
+            Rj = mul(Rp, Pf)
+            tj = tp + apply(Rp, np.asarray(j.parent_frame.translation, dtype=float))
             for d in j.dofs:  # successive body-fixed rotations (OpenSim CustomJoint)
-                Rj = Rj @ _rot_batch(d.axis, q[:, k])
+                Rj = mul(Rj, _rot_batch(d.axis, q[:, k]))
                 k += 1
             # · child_frame⁻¹ = (Rc^T, -Rc^T tc)
-            Rchild = Rj @ Rc.T
-            t[j.child] = tj - Rchild @ np.asarray(j.child_frame.translation, dtype=float)
+            Rchild = mul(Rj, Rc.T)
+            t[j.child] = tj - apply(Rchild, np.asarray(j.child_frame.translation, dtype=float))
             R[j.child] = Rchild
-        pts = np.stack([t[p.body] + R[p.body] @ np.asarray(p.pos, dtype=float) for p in self.path], axis=1)
+        pts = np.stack([t[p.body] + apply(R[p.body], np.asarray(p.pos, dtype=float)) for p in self.path], axis=1)
         return np.sum(np.linalg.norm(np.diff(pts, axis=1), axis=2), axis=1)
 
 

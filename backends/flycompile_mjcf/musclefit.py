@@ -119,6 +119,15 @@ def native_tension(prm: dict, length, velocity, activation, *, damping: float = 
 # ----------------------------------------------------------------------------- the fit
 
 
+def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a @ b`` over the last axis by numpy's own (pairwise) summation, not BLAS.
+
+    The BLAS kernel's summation order and FMA use depend on the CPU (OPENBLAS_CORETYPE), so
+    with ``@`` the fitted parameters' last bits, and the compiled bytes, did too.
+    """
+    return np.sum(a * b, axis=-1)
+
+
 def _velocity_grid(fraction: float) -> np.ndarray:
     return np.linspace(-fraction, fraction, _N_VELOCITY)
 
@@ -152,7 +161,7 @@ def velocity_shape(fraction: float = VELOCITY_FRACTION) -> tuple[float, float]:
 
     def objective(rho, fvmax):
         g = fv_curve(v[None, :] / rho[:, None], fvmax[:, None])
-        k = (g @ target) / np.maximum(np.einsum("ij,ij->i", g, g), 1e-300)
+        k = _dot(g, target) / np.maximum(_dot(g, g), 1e-300)
         return np.mean((k[:, None] * g - target[None, :]) ** 2, axis=1)
 
     return _zoom(objective, (0.2, 1.01), (2.0, 2.5), (37, 30), 3, (9, 9))
@@ -192,16 +201,16 @@ def fit_native_muscle(muscle, *, lengthrange, range_, damping: float,
     vmax_mj = rho * v_max * l_opt / L0  # V_mujoco = v / (L0 vmax) = v~/rho (no pennation)
     fvv = fv_curve(V / (L0 * vmax_mj), fvmax)  # (N_v,)
     cv2, cv1 = np.mean(fvv * fvv), np.mean(fvv)
-    uA, uP = tA @ fvv / len(fvv), tP @ fvv / len(fvv)  # (N_l,)
+    uA, uP = _dot(tA, fvv) / len(fvv), _dot(tP, fvv) / len(fvv)  # (N_l,)
     sA, sP = tA.mean(axis=1), tP.mean(axis=1)
     AA, AP, PP = np.mean(tA * tA), np.mean(tA * tP), np.mean(tP * tP)
 
     def solve(lmin, lmax):
         G = fl_curve(l[None, :], lmin[:, None], lmax[:, None])  # (K, N_l)
         Q = fp_curve(l[None, :], lmax[:, None])
-        Sgg, SgA, SgP = np.mean(G * G, 1) * cv2, G @ uA / len(l), G @ uP / len(l)
+        Sgg, SgA, SgP = np.mean(G * G, 1) * cv2, _dot(G, uA) / len(l), _dot(G, uP) / len(l)
         Sgp, Spp = np.mean(G * Q, 1) * cv1, np.mean(Q * Q, 1)
-        SpA, SpP = Q @ sA / len(l), Q @ sP / len(l)
+        SpA, SpP = _dot(Q, sA) / len(l), _dot(Q, sP) / len(l)
         psi0 = _default_fpmax(lmax)
         # J(phi, psi) = (phi^2 Sgg - 2 phi SgA + AA)/3 + (phi psi Sgp - phi SgP - psi SpA + AP)
         #               + (psi^2 Spp - 2 psi SpP + PP) + ridge ((phi - 1)^2 + (psi - psi0)^2)

@@ -47,6 +47,7 @@ from pathlib import Path
 import numpy as np
 
 from flycompile.errors import FlycompileError
+from flycompile.fixedorder import apply, mul
 from flycompile.kinematics import matrix_to_quat
 from flycompile.model import GROUND
 
@@ -233,8 +234,8 @@ def _body_placement(joint):
     """(pos, quat) of the child body in its parent at q = 0: parent_frame · child_frame⁻¹."""
     Rp = joint.parent_frame.matrix()
     Rc = joint.child_frame.matrix()
-    R = Rp @ Rc.T
-    t = np.asarray(joint.parent_frame.translation, dtype=float) - R @ np.asarray(joint.child_frame.translation, dtype=float)
+    R = mul(Rp, Rc.T)
+    t = np.asarray(joint.parent_frame.translation, dtype=float) - apply(R, joint.child_frame.translation)
     return t, matrix_to_quat(R)
 
 
@@ -311,7 +312,7 @@ def build(model, *, timestep: float, mesh_dir: str, lengthranges: dict, balancei
         Rc = joint.child_frame.matrix()
         for d in joint.dofs:
             _sub(el, "joint", name=d.name, type="hinge",
-                 pos=fmtv(joint.child_frame.translation), axis=fmtv(Rc @ np.asarray(d.axis, dtype=float)),
+                 pos=fmtv(joint.child_frame.translation), axis=fmtv(apply(Rc, d.axis)),
                  range=fmtv(d.range), limited="true" if d.clamped else "false",
                  stiffness=fmt(d.stiffness), springref=fmt(d.spring_ref),
                  damping=fmt(d.damping), armature=fmt(d.armature),

@@ -41,6 +41,8 @@ from pathlib import Path, PurePosixPath
 import numpy as np
 from lxml import etree
 
+from flycompile.fixedorder import dot, norm
+
 GROUND = "ground"
 DOCUMENT_VERSION = "40600"  # OpenSim 4.6 (the version the paper's file was printed by)
 
@@ -92,7 +94,7 @@ def _frame_path(body: str) -> str:
 
 def _unit(v) -> np.ndarray:
     v = np.asarray(v, dtype=float)
-    return v / np.linalg.norm(v)
+    return v / norm(v)
 
 
 def rotation_axes(joint) -> list[tuple[float, float, float]]:
@@ -131,8 +133,8 @@ def rotation_axes(joint) -> list[tuple[float, float, float]]:
             break
         v = eye[i].copy()
         for b in basis:
-            v -= (v @ b) * b
-        if np.linalg.norm(v) > 1e-6:
+            v -= dot(v, b) * b
+        if norm(v) > 1e-6:
             v = _unit(v)
             basis.append(v)
             out.append(tuple(float(c) for c in v))

@@ -20,6 +20,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..fixedorder import mul
+
 __all__ = ["scale_curviness", "corner_control_points", "SegmentedQuinticBezier"]
 
 # Bernstein -> power basis for a quintic: p(u) = sum_k c_k u^k, c = M @ P.
@@ -90,8 +92,8 @@ class SegmentedQuinticBezier:
             raise ValueError("segments must join end to start")
         self.control_points = pts
         # Power-basis coefficients per segment: (n_seg, 6) for x(u) and y(u).
-        self._cx = pts[:, 0, :] @ _BERNSTEIN_TO_POWER.T
-        self._cy = pts[:, 1, :] @ _BERNSTEIN_TO_POWER.T
+        self._cx = mul(pts[:, 0, :], _BERNSTEIN_TO_POWER.T)  # fixed order: same bits on every CPU
+        self._cy = mul(pts[:, 1, :], _BERNSTEIN_TO_POWER.T)
         self.x_start = pts[:, 0, 0].copy()
         self.x_min, self.x_max = float(pts[0, 0, 0]), float(pts[-1, 0, -1])
         self.y_min_end, self.y_max_end = float(pts[0, 1, 0]), float(pts[-1, 1, -1])
