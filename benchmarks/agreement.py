@@ -18,8 +18,8 @@ from pathlib import Path
 import numpy as np
 
 import flycompile
-from flycompile.momentarm import MujocoMomentArms, OpenSimMomentArms
 from flycompile.paths import ROOT, default_spec
+from flycompile.sim.momentarm import MujocoMomentArms, OpenSimMomentArms
 
 PAPER = ROOT / "specs" / "drosophila" / "source" / "flymimic_best_combined.osim"
 
@@ -44,7 +44,7 @@ def body_positions_opensim(osim: Path, names, dofs, Q) -> np.ndarray:
 def body_positions_mujoco(model, names, Q) -> np.ndarray:
     import mujoco
 
-    from flycompile.mujoco_util import compile_mjmodel, qpos_indices
+    from flycompile.sim.mjmodel import compile_mjmodel, qpos_indices
 
     m = compile_mjmodel(model, kinematics_only=True)
     d = mujoco.MjData(m)

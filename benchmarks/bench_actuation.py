@@ -1,10 +1,10 @@
-"""Benchmark of experiment actuation (flycompile.actuation): `core` vs `native`, single and batched, plus the fit.
+"""Benchmark of experiment actuation (flycompile.sim.actuation): `core` vs `native`, single and batched, plus the fit.
 
 Measures on the bundled foreleg (specs/drosophila/foreleg.yaml, 7 DoFs, 15 muscles, dt 1e-4 s):
 
 * the fit of the native muscle parameters (time for all muscles) and the ``check-muscles`` report
   (native MuJoCo muscle vs core tension error per muscle);
-* the per-step core force evaluation (tabulated, :class:`flycompile.actuation.CoreForce`) against the
+* the per-step core force evaluation (tabulated, :class:`flycompile.sim.actuation.CoreForce`) against the
   reference :func:`flycompile.muscle.tendon_force`, for 1 and 64 MjData;
 * physics steps per second of `core` and `native` actuation, one MjData and batches of B MjData in
   lockstep, with the excitation held for 20 steps per call (500 Hz control) and for 1 step per call;
@@ -21,11 +21,11 @@ import time
 from pathlib import Path
 
 import numpy as np
+from _timing import best_of  # noqa: E402 (benchmarks/ is the script's folder)
 
 import flycompile
-from flycompile.actuation import CoreActuation, CoreForce, NativeActuation, compile_for, core_params
 from flycompile.muscle import activation_step, tendon_force
-from _timing import best_of  # noqa: E402 (benchmarks/ is the script's folder)
+from flycompile.sim.actuation import CoreActuation, CoreForce, NativeActuation, compile_for, core_params
 
 ROOT = Path(__file__).resolve().parent.parent
 

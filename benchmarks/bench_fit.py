@@ -36,7 +36,7 @@ def main():
     args = ap.parse_args()
 
     from flycompile import load_model
-    from flycompile.experiments.fit import FitConfig, PAPER_POPULATION
+    from flycompile.experiments.fit import PAPER_POPULATION, FitConfig
     from flycompile.fit.params import Ranges
     from flycompile.fit.problem import EvalSettings, JointEvaluator, Pool, Window, evaluate_population
 

@@ -161,11 +161,7 @@ def main(argv=None) -> int:
     import torch
     from stable_baselines3.common.callbacks import CallbackList
 
-    from flycompile.experiments.imitate import (
-        ImitateConfig,
-        eval_interval,
-        eval_start_frames,
-    )
+    from flycompile.experiments.imitate import ImitateConfig, eval_interval, eval_start_frames
     from flycompile.rl.env import ImitationEnv, TaskOptions
 
     res = {"cpus": os.cpu_count(), "nice": os.nice(0), "load_avg_start": os.getloadavg(), "torch": torch.__version__,

@@ -15,15 +15,9 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import numpy as np
-
-from flycompile.muscle import (
-    MuscleParams,
-    force_coefficients,
-    integrate_activation,
-    muscle_state,
-    tendon_force,
-)
 from _timing import best_of  # noqa: E402 (benchmarks/ is the script's folder)
+
+from flycompile.muscle import MuscleParams, force_coefficients, integrate_activation, muscle_state, tendon_force
 
 REAL_MODEL = Path("/work/shared/data/model/flymimic_best_combined.osim")
 FIELDS = ("max_isometric_force", "optimal_fiber_length", "tendon_slack_length", "max_contraction_velocity",

@@ -3,7 +3,7 @@
 On the bundled foreleg and the 225-frame walking clip (data/motions/walking.npz, 500 Hz, 0.448 s):
 
 * our static optimisation: MuJoCo inverse dynamics + muscle geometry (one pass) + the batched QP
-  (flycompile.static_opt), timed without the MJCF compile — on the bundled spec and on the OpenSim
+  (flycompile.sim.static_opt), timed without the MJCF compile — on the bundled spec and on the OpenSim
   peer variant (no passive joint properties or armature, as the paper's .osim);
 * OpenSim's StaticOptimization (AnalyzeTool) on ../shared/data/model/flymimic_best_combined.osim
   with the same coordinates;
@@ -47,8 +47,8 @@ def best_of(fn, repeats):
 
 
 def ours_so(model, mj, motion, **kw):
-    from flycompile.dynamics import inverse_dynamics
-    from flycompile.static_opt import static_optimization
+    from flycompile.sim.dynamics import inverse_dynamics
+    from flycompile.sim.static_opt import static_optimization
 
     inv = inverse_dynamics(model, motion, mjmodel=mj)
     return static_optimization(model, motion, inv, **kw)
@@ -98,10 +98,10 @@ def main(argv=None):
     import mujoco
 
     from flycompile import load_model
-    from flycompile.actuation import compile_for
     from flycompile.experiments.replay import forward_replay, osim_peer_spec_text
-    from flycompile.motion import load_motion
-    from flycompile.static_opt import opensim_derivatives
+    from flycompile.motion.core import load_motion
+    from flycompile.sim.actuation import compile_for
+    from flycompile.sim.static_opt import opensim_derivatives
 
     out: dict = {"clip": str(WALKING)}
     base = load_model(FORELEG)
@@ -159,7 +159,7 @@ def main(argv=None):
             print("opensim not installed: OpenSim timings skipped")
             args.no_opensim = True
     if not args.no_opensim and OSIM.is_file():
-        from flycompile.static_opt import opensim_static_optimization
+        from flycompile.sim.static_opt import opensim_static_optimization
 
         with tempfile.TemporaryDirectory() as tmp:
             o = opensim_static_optimization(OSIM, mo.t, mo.q, coordinates=base.dof_names, outdir=tmp, name="walk")

@@ -7,11 +7,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .errors import FlycompileError, SpecError
-from .load import LoadedSpec, load_spec
-from .lower import lower
-from .model import Model
-from .plugins import Artifact, CompileOptions
+from flycompile.errors import FlycompileError, SpecError
+from flycompile.model.ir import Model
+from flycompile.model.lower import lower
+from flycompile.plugins import Artifact, CompileOptions
+from flycompile.spec.load import LoadedSpec, load_spec
 
 __version__ = "0.1.0"
 
@@ -24,7 +24,7 @@ def load_model(path: str | Path) -> Model:
 
 def compile_model(model: Model, target: str, options: CompileOptions | None = None) -> Artifact:
     """Compile a Model with the backend registered as `target` ('mjcf', 'osim')."""
-    from .plugins import backend
+    from flycompile.plugins import backend
 
     return backend(target).compile(model, options or CompileOptions())
 

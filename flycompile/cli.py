@@ -25,20 +25,20 @@ import sys
 import time
 from pathlib import Path
 
-from .errors import FlycompileError
+from flycompile.errors import FlycompileError
 
 SUBCOMMANDS = ("compile", "validate", "schema", "list", "import-osim", "run", "check", "check-muscles", "template",
                "render", "report")
 
 
 def _spec_path(arg: str | None) -> Path:
-    from .paths import default_spec
+    from flycompile.paths import default_spec
 
     return Path(arg) if arg else default_spec()
 
 
 def _targets(target: str) -> list[str]:
-    from . import plugins
+    from flycompile import plugins
 
     names = plugins.available("backend")
     if target == "all":
@@ -47,8 +47,8 @@ def _targets(target: str) -> list[str]:
 
 
 def cmd_compile(args) -> int:
-    from . import compile_model, load_model
-    from .plugins import CompileOptions
+    from flycompile import compile_model, load_model
+    from flycompile.plugins import CompileOptions
 
     spec = _spec_path(args.spec)
     t0 = time.perf_counter()
@@ -65,7 +65,7 @@ def cmd_compile(args) -> int:
 
 
 def cmd_validate(args) -> int:
-    from . import load_model
+    from flycompile import load_model
 
     spec = _spec_path(args.spec)
     model = load_model(spec)
@@ -75,7 +75,7 @@ def cmd_validate(args) -> int:
 
 
 def cmd_schema(args) -> int:
-    from .schema import check_schemas, write_schemas
+    from flycompile.spec.schema import check_schemas, write_schemas
 
     outdir = Path(args.output) if args.output else None
     if args.check:
@@ -91,7 +91,7 @@ def cmd_schema(args) -> int:
 
 
 def cmd_list(args) -> int:
-    from . import plugins
+    from flycompile import plugins
 
     for kind in ("backend", "experiment"):
         rows = plugins.describe(kind)
@@ -104,7 +104,7 @@ def cmd_list(args) -> int:
 
 
 def cmd_import_osim(args) -> int:
-    from .importers.osim import import_osim_to_file
+    from flycompile.importers.osim import import_osim_to_file
 
     # the importer parses and checks --units itself (e.g. "mm,g,s"), naming the valid choices
     mesh_search = [Path(args.model).resolve().parent / "meshes", Path(args.model).resolve().parent.parent / "meshes" / "stl"]
@@ -116,7 +116,7 @@ def cmd_import_osim(args) -> int:
 
 
 def cmd_check(args) -> int:
-    from . import plugins
+    from flycompile import plugins
 
     path = Path(args.file)
     if not path.is_file():
@@ -131,9 +131,8 @@ def cmd_check(args) -> int:
 
 def cmd_check_muscles(args) -> int:
     """Native MuJoCo muscle vs the reference Millard core: force error per muscle over its operating range."""
+    from flycompile import load_model
     from flycompile_mjcf.musclefit import format_report, muscle_fit_report
-
-    from . import load_model
 
     rows = muscle_fit_report(load_model(_spec_path(args.spec)))
     print(format_report(rows))
@@ -154,7 +153,7 @@ def _parse_set(items: list[str]) -> dict:
 
 
 def cmd_run(args) -> int:
-    from . import load_model, plugins
+    from flycompile import load_model, plugins
 
     exp = plugins.experiment(args.experiment)
     model = load_model(_spec_path(args.spec))
@@ -171,8 +170,8 @@ def cmd_run(args) -> int:
 
 def cmd_template(args) -> int:
     """Generate a spec from a template's parameter file (flycompile.templates)."""
-    from . import load_model
-    from .templates import template
+    from flycompile import load_model
+    from flycompile.templates import template
 
     module = template(args.template)
     module.generate_file(args.params, args.output, overrides=_parse_set(args.set))
@@ -192,8 +191,8 @@ def _size(text: str) -> tuple[int, int]:
 
 def cmd_render(args) -> int:
     """A PNG of the compiled MJCF at a pose."""
-    from . import load_model
-    from .viz.scene import render_png
+    from flycompile import load_model
+    from flycompile.viz.scene import render_png
 
     model = load_model(_spec_path(args.spec))
     w, h = _size(args.size)
@@ -206,7 +205,7 @@ def cmd_render(args) -> int:
 
 
 def cmd_report(args) -> int:
-    from .report import write_report
+    from flycompile.results.report import write_report
 
     path = write_report(args.results, args.output)
     print(f"wrote {path}")
@@ -254,7 +253,7 @@ def _parser(sub: str | None) -> argparse.ArgumentParser:
                        "--evaluate); --set video='{...}' for its settings")
         p.set_defaults(func=cmd_run)
     elif sub == "render":
-        from .viz.scene import CAMERAS
+        from flycompile.viz.scene import CAMERAS
 
         p.add_argument("spec", nargs="?", help="spec YAML (default: the bundled foreleg)")
         p.add_argument("-o", "--output", help="PNG to write (default: <model>_<camera>.png)")
@@ -290,7 +289,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = _parser(sub)
     args = parser.parse_args(argv[1:] if sub else argv)  # exits 2 on usage errors
     if sub in (None, "compile"):
-        from . import plugins
+        from flycompile import plugins
 
         try:
             valid = plugins.available("backend") + ["all"]
@@ -305,7 +304,7 @@ def main(argv: list[str] | None = None) -> int:
             parser.error(f"unknown target '{args.target}'.{hint} Available: {', '.join(valid)}")
     try:
         if os.environ.get("MUJOCO_GL"):  # a MUJOCO_GL naming a missing OpenGL backend breaks `import mujoco`
-            from .viz.gl import import_mujoco
+            from flycompile.viz.gl import import_mujoco
 
             import_mujoco()
         return args.func(args)

@@ -12,7 +12,7 @@ BUNDLED_FORELEG = SPECS / "drosophila" / "foreleg.yaml"
 
 def default_spec() -> Path:
     if not BUNDLED_FORELEG.is_file():
-        from .errors import FlycompileError
+        from flycompile.errors import FlycompileError
 
         raise FlycompileError(f"the bundled foreleg spec is missing ({BUNDLED_FORELEG}); pass a spec path")
     return BUNDLED_FORELEG

@@ -13,7 +13,7 @@ from importlib import metadata
 from pathlib import Path
 from typing import ClassVar
 
-from .errors import UnknownPluginError
+from flycompile.errors import UnknownPluginError
 
 GROUPS = {"backend": "flycompile.backends", "experiment": "flycompile.experiments"}
 
@@ -27,7 +27,7 @@ class Artifact:
 
     def write(self, outdir: str | Path) -> list[Path]:
         """Write every file atomically (temporary file, then rename); returns the paths, main first."""
-        from .io import atomic_write_bytes
+        from flycompile.io import atomic_write_bytes
 
         outdir = Path(outdir)
         written = []

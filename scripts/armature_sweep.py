@@ -1,4 +1,4 @@
-"""Replay walking and grooming with the armature overridden (flycompile.passive): SO feasibility, FD stability, R².
+"""Replay walking and grooming with the armature overridden (flycompile.model.passive): SO feasibility, FD stability, R².
 
 Run:  python scripts/armature_sweep.py specs/drosophila/foreleg_fitted.yaml 5e-4 5e-5 5e-6 0
 Prints one line per motion and armature (g·mm²): SO infeasible frames, the time of an FD instability (None:

@@ -34,8 +34,8 @@ def main(argv=None):
     from flycompile.fit import checkpoint
     from flycompile.fit.params import Ranges
     from flycompile.fit.problem import EvalSettings, JointEvaluator, Window, load_window
-    from flycompile.fit.spec_out import fitted_spec_text
-    from flycompile.passive import override_passive
+    from flycompile.model.derived import fitted_spec_text
+    from flycompile.model.passive import override_passive
 
     summary = json.loads((args.fit_dir / "summary.json").read_text())
     cfg = FitConfig.model_validate(summary["config"])

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import pytest
-
 from _data import ROOT
 
 FORELEG = ROOT / "specs" / "drosophila" / "foreleg.yaml"
@@ -13,7 +12,7 @@ FORELEG = ROOT / "specs" / "drosophila" / "foreleg.yaml"
 def foreleg_core():
     """The bundled foreleg and its MJCF compiled for `core` actuation: (Model, MjModel)."""
     from flycompile import load_model
-    from flycompile.actuation import compile_for
+    from flycompile.sim.actuation import compile_for
 
     model = load_model(FORELEG)
     return model, compile_for(model, "core")

@@ -1,4 +1,4 @@
-"""Tests of flycompile.actuation: the tabulated core force, `core` actuation in MuJoCo (single and batched), `native`.
+"""Tests of flycompile.sim.actuation: the tabulated core force, `core` actuation in MuJoCo (single and batched), `native`.
 
 The foreleg tests use specs/drosophila/foreleg.yaml (skipped while it is absent; FLYCOMPILE_TEST_FORELEG may
 point at another foreleg spec); the tiny spec covers a pennated muscle.  Compiles use a small length-range
@@ -17,11 +17,18 @@ import pytest
 mujoco = pytest.importorskip("mujoco")
 
 import flycompile  # noqa: E402
-from flycompile.actuation import (  # noqa: E402
-    CoreActuation, CoreForce, CurveTable, NativeActuation, compile_for, core_params, make_actuation)
 from flycompile.errors import FlycompileError  # noqa: E402
 from flycompile.muscle import DEFAULT_CURVES, integrate_activation, tendon_force  # noqa: E402
 from flycompile.plugins import CompileOptions  # noqa: E402
+from flycompile.sim.actuation import (
+    CoreActuation,
+    CoreForce,
+    CurveTable,
+    NativeActuation,
+    compile_for,
+    core_params,
+    make_actuation,
+)
 
 ROOT = Path(__file__).resolve().parent.parent
 TINY = ROOT / "specs" / "tiny" / "two_link.yaml"
@@ -107,7 +114,7 @@ def test_core_model_has_unit_gain_tendon_actuators(foreleg, foreleg_core):
     assert np.all(m.actuator_biastype == mujoco.mjtBias.mjBIAS_NONE)
     assert np.all(m.actuator_dyntype == mujoco.mjtDyn.mjDYN_NONE) and not np.any(m.actuator_ctrllimited)
     assert np.all(m.actuator_trntype == mujoco.mjtTrn.mjTRN_TENDON) and np.all(m.tendon_damping == 0)
-    t = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_TEXT, "flycompile.actuation")
+    t = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_TEXT, "flycompile.sim.actuation")
     assert bytes(m.text_data[m.text_adr[t]:m.text_adr[t] + m.text_size[t] - 1]).decode() == "core"
 
 

@@ -30,7 +30,7 @@ mujoco = pytest.importorskip("mujoco")
 
 import flycompile  # noqa: E402
 from flycompile.errors import FlycompileError  # noqa: E402
-from flycompile.kinematics import body_transforms, path_length, point_world  # noqa: E402
+from flycompile.model.kinematics import body_transforms, path_length, point_world  # noqa: E402
 from flycompile.plugins import CompileOptions  # noqa: E402
 from flycompile_mjcf import MjcfBackend, length_ranges, native_muscle_params  # noqa: E402
 
@@ -133,7 +133,7 @@ def test_meshes_copied_with_relative_paths(tmp_path):
     src.parent.mkdir()
     src.write_bytes(stl)
     model = flycompile.load_model(TINY)
-    from flycompile.model import MeshRef
+    from flycompile.model.ir import MeshRef
 
     bodies = tuple(dataclasses.replace(b, meshes=(MeshRef(file=str(src), scale=(1.0, 2.0, 1.0)),))
                    if b.name == "upper" else b for b in model.bodies)

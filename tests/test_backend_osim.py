@@ -29,8 +29,8 @@ from _data import PAPER_OSIM as _PAPER_OSIM
 from lxml import etree
 
 import flycompile as fc
-from flycompile import kinematics as K
-from flycompile.model import MeshRef
+from flycompile.model import kinematics as K
+from flycompile.model.ir import MeshRef
 from flycompile.plugins import CompileOptions
 from flycompile_osim import OsimBackend
 from flycompile_osim.writer import rotation_axes

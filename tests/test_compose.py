@@ -1,4 +1,4 @@
-"""`include:` composition (flycompile.load, flycompile.spec.Include): shared bodies, rename rules, mirroring in the
+"""`include:` composition (flycompile.spec.load, flycompile.spec.Include): shared bodies, rename rules, mirroring in the
 attach body's frame, overrides, and every error with its file:line."""
 
 from __future__ import annotations
@@ -11,9 +11,9 @@ import pytest
 import yaml
 
 from flycompile import SpecError, load_model
-from flycompile.kinematics import body_transforms
-from flycompile.momentarm import finite_difference_moment_arms, numpy_lengths
-from flycompile.schema import check_schemas
+from flycompile.model.kinematics import body_transforms
+from flycompile.sim.momentarm import finite_difference_moment_arms, numpy_lengths
+from flycompile.spec.schema import check_schemas
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ROOT / "specs" / "tiny" / "two_link.yaml"

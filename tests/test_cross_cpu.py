@@ -16,8 +16,6 @@ import subprocess
 import sys
 from pathlib import Path
 
-import pytest
-
 from _data import ROOT
 
 SPECS = ["specs/tiny/two_link.yaml", "specs/stick_insect/foreleg.yaml", "specs/drosophila/foreleg.yaml",

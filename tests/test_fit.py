@@ -14,8 +14,7 @@ mujoco = pytest.importorskip("mujoco")
 
 from flycompile import load_model  # noqa: E402
 from flycompile.fit.params import Ranges  # noqa: E402
-from flycompile.fit.problem import (EvalSettings, JointEvaluator, Pool, Window, evaluate_population,  # noqa: E402
-                                    static_opt_batch)
+from flycompile.fit.problem import EvalSettings, JointEvaluator, Pool, Window, evaluate_population, static_opt_batch
 
 ROOT = Path(__file__).resolve().parents[1]
 FORELEG = ROOT / "specs" / "drosophila" / "foreleg.yaml"
@@ -83,7 +82,7 @@ def test_decoding_identity_and_length_cap(model, fti):
 
 
 def test_batched_so_solves_the_static_opt_problem(model):
-    from flycompile.static_opt import static_optimization
+    from flycompile.sim.static_opt import static_optimization
 
     ev = JointEvaluator(model, "CTr", walking=[Window(str(WALK), 0.0, 0.2)], grooming=[])
     X = _random_X(ev.space, 4, seed=3)

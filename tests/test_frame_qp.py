@@ -1,4 +1,4 @@
-"""The frame QP of static optimisation (flycompile.frame_qp): DAQP per frame against PIQP on the batch, the
+"""The frame QP of static optimisation (flycompile.sim.frame_qp): DAQP per frame against PIQP on the batch, the
 optimality conditions, warm starts that stay inside a sequence, reserves, and the fallback."""
 
 from __future__ import annotations
@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from flycompile.errors import FlycompileError
-from flycompile.frame_qp import FrameQP, solve_frames
+from flycompile.sim.frame_qp import FrameQP, solve_frames
 
 
 def _random_qp(n_frames=30, D=3, M=6, *, seed=0, scale_b=0.4, weight=1e4, reserves=False):
@@ -124,9 +124,9 @@ def test_static_optimization_refuses_non_finite_torques_with_the_frame():
     from pathlib import Path
 
     from flycompile import load_model
-    from flycompile.dynamics import inverse_dynamics
-    from flycompile.motion import load_motion
-    from flycompile.static_opt import static_optimization
+    from flycompile.motion.core import load_motion
+    from flycompile.sim.dynamics import inverse_dynamics
+    from flycompile.sim.static_opt import static_optimization
 
     root = Path(__file__).resolve().parents[1]
     model = load_model(root / "specs" / "drosophila" / "foreleg.yaml")

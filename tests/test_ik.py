@@ -11,10 +11,16 @@ import pytest
 import flycompile
 from flycompile import plugins
 from flycompile.errors import FlycompileError
-from flycompile.experiments.ik import (InverseKinematics, MujocoLandmarks, NumpyLandmarks, default_landmark_order,
-                                       solve_ik, summarize)
-from flycompile.kinematics import euler_xyz_matrix
-from flycompile.motion import load_motion
+from flycompile.experiments.ik import (
+    InverseKinematics,
+    MujocoLandmarks,
+    NumpyLandmarks,
+    default_landmark_order,
+    solve_ik,
+    summarize,
+)
+from flycompile.model.kinematics import euler_xyz_matrix
+from flycompile.motion.core import load_motion
 
 ROOT = Path(__file__).resolve().parent.parent
 TINY = ROOT / "specs" / "tiny" / "two_link.yaml"
@@ -110,7 +116,7 @@ def test_alignment_translation_rotation_and_scale(tmp_path, tiny):
     names = default_landmark_order(tiny)
     t, Q = trajectory(tiny, T=40, seed=2)
     X = synth(tiny, Q, names)
-    R_base = flycompile.kinematics.body_transforms(tiny)["base"][:3, :3]
+    R_base = flycompile.model.kinematics.body_transforms(tiny)["base"][:3, :3]
     rec = ((X - X[:, :1]) @ R_base) * 1.3 + np.array([5.0, -2.0, 1.0])
     kp = write_keypoints(tmp_path / "kp.csv", t, rec, names)
     for scale in ("leg", "segment"):
@@ -171,7 +177,7 @@ def test_foreleg_keypoints_in_thorax_axes_with_segment_scaling(tmp_path, foreleg
     yaw = list(foreleg.dof_names).index("joint_LFTrochanter_yaw")
     Q[:, yaw] = foreleg.dof("joint_LFTrochanter_yaw").default
     X = synth(foreleg, Q, names)
-    R_thorax = flycompile.kinematics.body_transforms(foreleg)["Thorax"][:3, :3]
+    R_thorax = flycompile.model.kinematics.body_transforms(foreleg)["Thorax"][:3, :3]
     rel = (X - X[:, :1]) @ R_thorax
     seg = np.diff(rel, axis=1) * np.array([0.77, 1.12, 1.05])[None, :, None]  # other segment lengths
     rec = np.concatenate([np.zeros((len(t), 1, 3)), np.cumsum(seg, axis=1)], axis=1) + np.array([0.33, 0.17, 1.07])

@@ -18,10 +18,10 @@ import yaml
 import flycompile
 from flycompile.errors import FlycompileError
 from flycompile.importers import OsimImportError, dump_spec_yaml, import_osim, import_osim_to_file, parse_units
-from flycompile.kinematics import body_transforms, path_length, point_world
-from flycompile.load import load_spec
-from flycompile.lower import lower
-from flycompile.spec import Spec
+from flycompile.model.kinematics import body_transforms, path_length, point_world
+from flycompile.model.lower import lower
+from flycompile.spec.language import Spec
+from flycompile.spec.load import load_spec
 
 ROOT = Path(__file__).resolve().parent.parent
 DROSO = ROOT / "specs" / "drosophila"

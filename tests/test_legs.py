@@ -1,6 +1,6 @@
 """The middle and hind legs (specs/drosophila/midleg.yaml, hindleg.yaml, by make_legs.py) and the whole fly
 (fly.yaml): both targets, MuJoCo/OpenSim agreement, moment-arm properties, labelled estimates, the mirror in the
-fly, and replay on one leg (flycompile.legs, the replay experiment's `leg`)."""
+fly, and replay on one leg (flycompile.model.legs, the replay experiment's `leg`)."""
 
 from __future__ import annotations
 
@@ -16,13 +16,20 @@ mujoco = pytest.importorskip("mujoco")
 
 import flycompile  # noqa: E402
 from flycompile import FlycompileError, load_spec  # noqa: E402
-from flycompile.kinematics import body_transforms, pose_matrix  # noqa: E402
-from flycompile.legs import leg_roots, select_leg  # noqa: E402
-from flycompile.momentarm import (MujocoMomentArms, OpenSimMomentArms, antagonist_pairs,  # noqa: E402
-                                  antagonist_violations, declared_actions, finite_difference_moment_arms,
-                                  numpy_lengths, sign_violations)
+from flycompile.model.kinematics import body_transforms, pose_matrix  # noqa: E402
+from flycompile.model.legs import leg_roots, select_leg  # noqa: E402
 from flycompile.plugins import CompileOptions  # noqa: E402
-from flycompile.spec import Quantity  # noqa: E402
+from flycompile.sim.momentarm import (
+    MujocoMomentArms,
+    OpenSimMomentArms,
+    antagonist_pairs,
+    antagonist_violations,
+    declared_actions,
+    finite_difference_moment_arms,
+    numpy_lengths,
+    sign_violations,
+)
+from flycompile.spec.language import Quantity  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 SPECS = ROOT / "specs" / "drosophila"
@@ -298,7 +305,7 @@ def test_replay_of_a_one_leg_motion_on_the_fly_says_to_choose_a_leg(fly, tmp_pat
 
 def test_replay_one_leg_of_the_fly(fly, tmp_path):
     from flycompile.experiments.replay import Replay
-    from flycompile.motion import save_motion, smooth_motion
+    from flycompile.motion.core import save_motion, smooth_motion
 
     lm = select_leg(fly, "LM")
     t = np.arange(0, 0.05, 0.002)

@@ -46,8 +46,9 @@ from hypothesis import HealthCheck, Phase, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
 import flycompile  # noqa: E402
-from flycompile.kinematics import pose_matrix  # noqa: E402
-from flycompile.momentarm import (  # noqa: E402
+from flycompile.model.kinematics import pose_matrix  # noqa: E402
+from flycompile.plugins import CompileOptions  # noqa: E402
+from flycompile.sim.momentarm import (
     MujocoMomentArms,
     OpenSimMomentArms,
     action_domain,
@@ -58,7 +59,6 @@ from flycompile.momentarm import (  # noqa: E402
     numpy_lengths,
     sign_violations,
 )
-from flycompile.plugins import CompileOptions  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 FORELEG = Path(os.environ.get("FLYCOMPILE_TEST_FORELEG", ROOT / "specs" / "drosophila" / "foreleg.yaml"))

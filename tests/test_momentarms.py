@@ -22,12 +22,9 @@ pytest.importorskip("mujoco")
 
 import flycompile  # noqa: E402
 from flycompile.errors import FlycompileError  # noqa: E402
-from flycompile.experiments.momentarms import (  # noqa: E402
-    LITERATURE_ROLES,
-    MomentArms,
-    literature_check,
-)
-from flycompile.momentarm import (  # noqa: E402
+from flycompile.experiments.momentarms import LITERATURE_ROLES, MomentArms, literature_check
+from flycompile.plugins import CompileOptions  # noqa: E402
+from flycompile.sim.momentarm import (
     MujocoMomentArms,
     OpenSimMomentArms,
     antagonist_pairs,
@@ -37,12 +34,12 @@ from flycompile.momentarm import (  # noqa: E402
     span_matrix,
     spanned_dofs,
 )
-from flycompile.plugins import CompileOptions  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 TINY = ROOT / "specs" / "tiny" / "two_link.yaml"
 FORELEG = Path(os.environ.get("FLYCOMPILE_TEST_FORELEG", ROOT / "specs" / "drosophila" / "foreleg.yaml"))
 from _data import PAPER_OSIM  # noqa: E402
+
 needs_foreleg = pytest.mark.skipif(not FORELEG.is_file(), reason=f"bundled foreleg spec not found ({FORELEG})")
 FAST = CompileOptions(extra=dict(lengthrange_samples=64, lengthrange_starts=1))  # geometry is unaffected
 

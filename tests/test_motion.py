@@ -10,8 +10,16 @@ import pytest
 
 import flycompile
 from flycompile.errors import FlycompileError
-from flycompile.motion import (Motion, MotionError, flag_on_bounds, load_motion, read_csv_table, save_motion,
-                               sidecar_path, smooth_motion)
+from flycompile.motion.core import (
+    Motion,
+    MotionError,
+    flag_on_bounds,
+    load_motion,
+    read_csv_table,
+    save_motion,
+    sidecar_path,
+    smooth_motion,
+)
 
 ROOT = Path(__file__).resolve().parent.parent
 TINY = ROOT / "specs" / "tiny" / "two_link.yaml"

@@ -19,13 +19,22 @@ import pytest
 mujoco = pytest.importorskip("mujoco")
 
 import flycompile  # noqa: E402
-from flycompile.actuation import core_params  # noqa: E402
 from flycompile.muscle import tendon_force  # noqa: E402
-from flycompile.mujoco_util import compile_mjmodel  # noqa: E402
+from flycompile.sim.actuation import core_params  # noqa: E402
+from flycompile.sim.mjmodel import compile_mjmodel  # noqa: E402
 from flycompile_mjcf import length_ranges, native_muscle_params  # noqa: E402
-from flycompile_mjcf.musclefit import (  # noqa: E402
-    MAX_BOUND_PCT, MILLARD_LMAX, MILLARD_LMIN, RMS_BOUND_PCT, fit_native_muscle, format_report, fp_curve,
-    muscle_fit_report, native_tension, velocity_shape)
+from flycompile_mjcf.musclefit import (
+    MAX_BOUND_PCT,
+    MILLARD_LMAX,
+    MILLARD_LMIN,
+    RMS_BOUND_PCT,
+    fit_native_muscle,
+    format_report,
+    fp_curve,
+    muscle_fit_report,
+    native_tension,
+    velocity_shape,
+)
 from flycompile_mjcf.writer import tendon_damping  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent

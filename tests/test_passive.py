@@ -1,10 +1,10 @@
-"""Experiment-level passive-property overrides (flycompile.passive) and their effect on inverse dynamics."""
+"""Experiment-level passive-property overrides (flycompile.model.passive) and their effect on inverse dynamics."""
 
 import numpy as np
 import pytest
 
 from flycompile.errors import FlycompileError
-from flycompile.passive import override_passive
+from flycompile.model.passive import override_passive
 
 
 def test_override_sets_every_dof_and_keeps_the_rest(foreleg_core):
@@ -26,8 +26,8 @@ def test_override_rejects_bad_values(foreleg_core, bad):
 
 def test_armature_dominates_inverse_dynamics(foreleg_core):
     """Removing the armature removes its M·qdd share: the ID torque changes by exactly armature·qdd."""
-    from flycompile.dynamics import inverse_dynamics
-    from flycompile.motion import load_motion
+    from flycompile.motion.core import load_motion
+    from flycompile.sim.dynamics import inverse_dynamics
     from tests._data import ROOT
 
     model, _ = foreleg_core

@@ -22,7 +22,7 @@ import numpy as np
 import pytest
 
 import flycompile
-from flycompile.kinematics import body_transforms, path_length, point_world
+from flycompile.model.kinematics import body_transforms, path_length, point_world
 
 ROOT = Path(__file__).resolve().parents[1]
 PKG = ROOT / "tests" / "plugin_pkg"

@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 
 from flycompile import load_model
-from flycompile.experiments.replay import (Replay, forward_replay, osim_peer_spec_text, tracking_metrics)
-from flycompile.motion import Motion, load_motion
-from flycompile.sto import read_sto
+from flycompile.experiments.replay import Replay, forward_replay, osim_peer_spec_text, tracking_metrics
+from flycompile.motion.core import Motion, load_motion
+from flycompile.motion.sto import read_sto
 
 ROOT = Path(__file__).resolve().parents[1]
 FORELEG = ROOT / "specs" / "drosophila" / "foreleg.yaml"

@@ -1,4 +1,4 @@
-"""Tests of flycompile.report: one self-contained HTML page of a results folder, written at the end of every run."""
+"""Tests of flycompile.results.report: one self-contained HTML page of a results folder, written at the end of every run."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from pydantic import Field
 
 from flycompile.errors import FlycompileError
 from flycompile.experiments.base import Experiment, ExperimentConfig
-from flycompile.report import build_report, flatten, write_report
+from flycompile.results.report import build_report, flatten, write_report
 
 
 def png_bytes(seed: int) -> bytes:

@@ -6,11 +6,10 @@ import math
 
 import numpy as np
 import pytest
+from _data import WALK_CSV  # noqa: E402
 
 from flycompile.errors import FlycompileError
 from flycompile.rl.env import ImitationEnv, TaskOptions, imitation_reward, kinematic_targets
-
-from _data import WALK_CSV  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -68,7 +67,7 @@ def test_targets_are_the_kinematic_replay(env):
 @pytest.mark.skipif(not WALK_CSV.is_file(), reason="shared walking CSV not available")
 def test_targets_agree_with_the_papers_xpos(env):
     """The clip's xpos_* (paper's MJCF world: the .osim thorax weld rotated back by +1.57 rad about x)."""
-    from flycompile.motion import read_csv_table
+    from flycompile.motion.core import read_csv_table
 
     tab = read_csv_table(WALK_CSV)
     theirs = np.stack([np.stack([tab.col(f"xpos_{b}_{a}") for a in "xyz"], -1) for b in env.options.bodies], 1)

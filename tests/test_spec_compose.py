@@ -11,8 +11,8 @@ import pytest
 import yaml
 
 from flycompile import load_model
-from flycompile.kinematics import body_transforms, path_length, point_world
-from flycompile.schema import check_schemas, schemas
+from flycompile.model.kinematics import body_transforms, path_length, point_world
+from flycompile.spec.schema import check_schemas, schemas
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ROOT / "specs" / "tiny" / "two_link.yaml"
@@ -154,8 +154,8 @@ def test_mirrored_foreleg_lands_on_the_papers_right_foreleg(tmp_path):
     (ground xy: the thorax's lateral axis is ground -z) puts the right coxa where the paper's own model has it.
     The fly is not exactly symmetric: the paper's RF and mirrored LF thorax-coxa joints differ by ~18 um."""
     from flycompile.importers.osim import import_osim
-    from flycompile.lower import lower
-    from flycompile.spec import Spec
+    from flycompile.model.lower import lower
+    from flycompile.spec.language import Spec
 
     right = tmp_path / "right.yaml"
     right.write_text(yaml.safe_dump({"extends": str(ROOT / "specs" / "drosophila" / "foreleg.yaml"),

@@ -1,4 +1,4 @@
-"""Inverse dynamics (flycompile.dynamics), static optimisation (flycompile.static_opt), the .sto writer, and the
+"""Inverse dynamics (flycompile.sim.dynamics), static optimisation (flycompile.sim.static_opt), the .sto writer, and the
 OpenSim peer check of static optimisation on the bundled foreleg and the walking clip."""
 
 from __future__ import annotations
@@ -11,10 +11,10 @@ import pytest
 from _data import PAPER_OSIM
 
 from flycompile import load_model
-from flycompile.dynamics import id_mjmodel, inverse_dynamics
-from flycompile.motion import Motion, load_motion
-from flycompile.static_opt import (muscle_geometry, muscle_params, opensim_derivatives, static_optimization)
-from flycompile.sto import read_sto, sto_text, write_sto
+from flycompile.motion.core import Motion, load_motion
+from flycompile.motion.sto import read_sto, sto_text, write_sto
+from flycompile.sim.dynamics import id_mjmodel, inverse_dynamics
+from flycompile.sim.static_opt import muscle_geometry, muscle_params, opensim_derivatives, static_optimization
 
 ROOT = Path(__file__).resolve().parents[1]
 FORELEG = ROOT / "specs" / "drosophila" / "foreleg.yaml"
@@ -35,8 +35,8 @@ def foreleg(foreleg_core):
 @pytest.fixture(scope="module")
 def peer_model(tmp_path_factory):
     """The bundled foreleg without passive joint properties or armature (as the paper's .osim)."""
-    from flycompile.actuation import compile_for
     from flycompile.experiments.replay import osim_peer_spec_text
+    from flycompile.sim.actuation import compile_for
 
     spec = tmp_path_factory.mktemp("peer_spec") / "foreleg_osim_peer.yaml"
     spec.write_text(osim_peer_spec_text(FORELEG))
@@ -77,7 +77,7 @@ def test_inverse_dynamics_reproduces_the_reference_accelerations(foreleg, walkin
     mo = _slice(walking, 0, 40)
     before = (int(m.opt.disableflags), m.tendon_damping.copy(), m.tendon_stiffness.copy())
     inv = inverse_dynamics(model, mo, mjmodel=m, split_gravity=True)
-    # the caller's MjModel is set up for ID during the call only (flycompile.dynamics._id_settings)
+    # the caller's MjModel is set up for ID during the call only (flycompile.sim.dynamics._id_settings)
     assert int(m.opt.disableflags) == before[0]
     np.testing.assert_array_equal(m.tendon_damping, before[1])
     np.testing.assert_array_equal(m.tendon_stiffness, before[2])
@@ -240,7 +240,7 @@ def _so_cost(model, so, reserves, weight=1e4):
 
 @pytest.mark.parametrize("reserves", [None, 1.0, {"joint_LFCoxa_yaw": 1.0, "joint_LFTibia_pitch": 0.5}])
 def test_daqp_and_piqp_solve_the_same_problem(foreleg, walking, reserves):
-    """The two solvers of flycompile.frame_qp on the whole walking clip: the same activations and forces, and the
+    """The two solvers of flycompile.sim.frame_qp on the whole walking clip: the same activations and forces, and the
     active-set solution is never worse than the interior-point one (which stops at its tolerance)."""
     model, m = foreleg
     inv = inverse_dynamics(model, walking, mjmodel=m)
@@ -319,9 +319,9 @@ def peer(tmp_path_factory, walking):
     pytest.importorskip("opensim")
     if not OSIM.is_file():
         pytest.skip(f"no {OSIM}")
-    from flycompile.actuation import compile_for
     from flycompile.experiments.replay import osim_peer_spec_text
-    from flycompile.static_opt import opensim_static_optimization
+    from flycompile.sim.actuation import compile_for
+    from flycompile.sim.static_opt import opensim_static_optimization
 
     tmp = tmp_path_factory.mktemp("osim_peer")
     spec = tmp / "foreleg_osim_peer.yaml"

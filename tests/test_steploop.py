@@ -1,10 +1,10 @@
-"""The compiled core-actuation loop (flycompile.steploop) against the numpy reference path it replaces."""
+"""The compiled core-actuation loop (flycompile.sim.steploop) against the numpy reference path it replaces."""
 
 import numpy as np
 import pytest
 
-from flycompile import steploop
-from flycompile.actuation import make_actuation
+from flycompile.sim import steploop
+from flycompile.sim.actuation import make_actuation
 
 pytestmark = pytest.mark.skipif(not steploop.available(), reason="numba or libmujoco not available")
 

@@ -4,7 +4,7 @@ import os
 
 
 def test_compiled_loop_is_available_unless_switched_off():
-    from flycompile import steploop
+    from flycompile.sim import steploop
 
     if os.environ.get("FLYCOMPILE_JIT", "1") in ("0", "false", "no", "off"):
         assert not steploop.available()

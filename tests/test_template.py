@@ -25,9 +25,9 @@ import yaml
 import flycompile
 from flycompile.cli import main
 from flycompile.errors import FlycompileError, SpecError
-from flycompile.kinematics import body_transforms, point_world
-from flycompile.load import load_spec
-from flycompile.momentarm import (
+from flycompile.model.kinematics import body_transforms, point_world
+from flycompile.plugins import CompileOptions
+from flycompile.sim.momentarm import (
     MujocoMomentArms,
     OpenSimMomentArms,
     antagonist_pairs,
@@ -37,8 +37,8 @@ from flycompile.momentarm import (
     numpy_lengths,
     sign_violations,
 )
-from flycompile.plugins import CompileOptions
-from flycompile.spec import Quantity, StrictModel
+from flycompile.spec.language import Quantity, StrictModel
+from flycompile.spec.load import load_spec
 from flycompile.templates import insect_leg as T
 
 ROOT = Path(__file__).resolve().parents[1]

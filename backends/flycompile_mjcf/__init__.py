@@ -11,7 +11,7 @@ False: a body violating the inertia triangle inequality is an error), ``lengthra
 (Sobol samples per muscle, default 4096), ``lengthrange_starts`` (local refinements per
 extreme, default 4), ``lengthrange_seed`` (default 0), ``actuation`` (``"native"``, the default: MuJoCo
 ``<muscle>`` actuators fitted to the Millard core; ``"core"``: unit-gain ``<general>`` tendon actuators
-for ``flycompile.actuation.CoreActuation``).
+for ``flycompile.sim.actuation.CoreActuation``).
 """
 
 from __future__ import annotations
@@ -19,9 +19,8 @@ from __future__ import annotations
 from pathlib import Path
 
 from flycompile.plugins import Artifact, Backend, CompileOptions
-
-from .lengthrange import LengthRange, length_ranges, muscle_length_range
-from .writer import native_muscle_params
+from flycompile_mjcf.lengthrange import LengthRange, length_ranges, muscle_length_range
+from flycompile_mjcf.writer import native_muscle_params
 
 __all__ = ["MjcfBackend", "LengthRange", "length_ranges", "muscle_length_range", "native_muscle_params"]
 
@@ -33,7 +32,7 @@ class MjcfBackend(Backend):
     suffix = ".xml"
 
     def compile(self, model, options: CompileOptions | None = None) -> Artifact:
-        from .writer import build
+        from flycompile_mjcf.writer import build
 
         options = options or CompileOptions()
         extra = options.extra or {}

@@ -48,7 +48,7 @@ import numpy as np
 
 from flycompile.errors import FlycompileError
 from flycompile.fixedorder import apply, mul, norm
-from flycompile.model import GROUND
+from flycompile.model.ir import GROUND
 
 _FD_STEP = 1e-6  # rad; central differences, truncation ~ h^2 * L''' ~ 1e-13 mm
 

@@ -266,8 +266,8 @@ def muscle_fit_report(model, mjmodel=None, *, velocity_fraction: float = VELOCIT
     import mujoco
 
     if mjmodel is None:
-        from flycompile.mujoco_util import compile_mjmodel
         from flycompile.plugins import CompileOptions
+        from flycompile.sim.mjmodel import compile_mjmodel
 
         mjmodel = compile_mjmodel(model, options=CompileOptions(extra={"actuation": "native"}))
     rows = []

@@ -31,7 +31,7 @@ Owns every decision about how a flycompile Model appears in MuJoCo:
   writes MuJoCo ``<muscle>`` actuators whose curves :func:`native_muscle_params` fits to the
   Millard core (:mod:`flycompile_mjcf.musclefit`; the fit's error is written next to each
   actuator); ``"core"`` writes unit-gain ``<general>`` tendon actuators (``actuator_force =
-  ctrl``, unlimited) and undamped tendons, for ``flycompile.actuation.CoreActuation`` to apply
+  ctrl``, unlimited) and undamped tendons, for ``flycompile.sim.actuation.CoreActuation`` to apply
   the reference core's tension as ``ctrl = -tension``.
 * Output is deterministic: document order follows the Model's order, floats are written
   with ``repr`` (shortest round-trip form), no time stamps or absolute paths.
@@ -48,8 +48,8 @@ import numpy as np
 
 from flycompile.errors import FlycompileError
 from flycompile.fixedorder import apply, mul
-from flycompile.kinematics import matrix_to_quat
-from flycompile.model import GROUND
+from flycompile.model.ir import GROUND
+from flycompile.model.kinematics import matrix_to_quat
 
 UNITS_TEXT = "length=mm mass=g time=s angle=rad force=uN"
 
@@ -114,7 +114,7 @@ def native_muscle_params(muscle, lengthrange) -> dict:
     If the shortest length is below the tendon slack length (fibre length <= 0 reachable in a
     corner of the joint box), the returned ``lengthrange`` starts at ``l_ts`` instead (comment below).
     """
-    from .musclefit import VELOCITY_FRACTION, fit_native_muscle
+    from flycompile_mjcf.musclefit import VELOCITY_FRACTION, fit_native_muscle
 
     lo, hi = float(lengthrange[0]), float(lengthrange[1])
     lopt, lts = muscle.optimal_fiber_length, muscle.tendon_slack_length
@@ -246,7 +246,7 @@ def build(model, *, timestep: float, mesh_dir: str, lengthranges: dict, balancei
     ``actuation``: ``"native"`` writes MuJoCo ``<muscle>`` actuators (parameters fitted to the Millard
     core, :func:`native_muscle_params`); ``"core"`` writes one ``<general>`` actuator per muscle with
     ``actuator_force = ctrl`` on its tendon and no tendon damping, for the reference core to drive
-    (``flycompile.actuation.CoreActuation``; MuJoCo's sign: ``ctrl = -tension``).
+    (``flycompile.sim.actuation.CoreActuation``; MuJoCo's sign: ``ctrl = -tension``).
     """
     if not timestep > 0:
         raise FlycompileError(f"timestep must be > 0 s, got {timestep!r}")
@@ -272,7 +272,7 @@ def build(model, *, timestep: float, mesh_dir: str, lengthranges: dict, balancei
     _sub(custom, "text", name="flycompile.units", data=UNITS_TEXT)
     _sub(custom, "text", name="flycompile.model", data=model.name)
     if actuation != "native":  # the default output stays as it was
-        _sub(custom, "text", name="flycompile.actuation", data=actuation)
+        _sub(custom, "text", name="flycompile.sim.actuation", data=actuation)
     default = _sub(root, "default")
     # muscles: keep activation in [0, 1]; with tau_act ~ dt (0.1 ms at dt 0.1 ms) MuJoCo's explicit
     # activation step overshoots to 2 from rest without this clamp (measured, mujoco 4.0.1)
@@ -340,7 +340,7 @@ def build(model, *, timestep: float, mesh_dir: str, lengthranges: dict, balancei
         if actuation == "core":
             act.append(ET.Comment(
                 " actuation=core: actuator_force = ctrl (uN) on the muscle's tendon; the reference Millard core "
-                "(flycompile.actuation.CoreActuation) sets ctrl = -(tendon tension) every physics step "
+                "(flycompile.sim.actuation.CoreActuation) sets ctrl = -(tendon tension) every physics step "
                 "(MuJoCo: a negative tendon force shortens the tendon); ctrl is unlimited "))
             for m in model.muscles:
                 _sub(act, "general", name=m.name, tendon=m.name, ctrllimited="false", dyntype="none",

@@ -11,8 +11,7 @@ from pathlib import Path
 
 from flycompile import __version__ as _flycompile_version
 from flycompile.plugins import Artifact, Backend, CompileOptions
-
-from .writer import build
+from flycompile_osim.writer import build
 
 __all__ = ["OsimBackend"]
 

@@ -5,7 +5,7 @@ and ``_run(model, config, rng, outdir) -> dict`` (summary numbers); ``run``
 validates the config (errors name the key and the valid keys), makes the output
 folder, seeds a ``numpy.random.Generator``, times the work and writes
 ``summary.json`` atomically with the provenance of the run, then (unless the run's ``report``
-setting is false) the results folder's self-contained ``report.html`` (:mod:`flycompile.report`).
+setting is false) the results folder's self-contained ``report.html`` (:mod:`flycompile.results.report`).
 ``report`` is a setting of every experiment, handled here rather than in each ``Config`` so the
 experiments' own settings and their recorded ``config`` stay as they were.
 """
@@ -24,8 +24,8 @@ import numpy as np
 import pydantic
 from pydantic import BaseModel, ConfigDict
 
-from ..errors import FlycompileError
-from ..io import atomic_write_text
+from flycompile.errors import FlycompileError
+from flycompile.io import atomic_write_text
 
 
 class ExperimentConfig(BaseModel):
@@ -86,7 +86,7 @@ class Experiment:
         t0 = time.perf_counter()
         summary = self._run(model, cfg, rng, outdir)
         dt = time.perf_counter() - t0
-        from .. import __version__
+        from flycompile import __version__
 
         record = {
             "experiment": self.name,
@@ -101,7 +101,7 @@ class Experiment:
         }
         atomic_write_text(outdir / "summary.json", json.dumps(record, indent=2, sort_keys=False) + "\n")
         if write_report:
-            from ..report import write_report as _write_report
+            from flycompile.results.report import write_report as _write_report
 
             try:
                 _write_report(outdir)

@@ -50,10 +50,10 @@ from typing import Optional
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from ..errors import FlycompileError
-from ..io import atomic_write_bytes, atomic_write_text
-from ..paths import ROOT
-from .base import Experiment, ExperimentConfig
+from flycompile.errors import FlycompileError
+from flycompile.experiments.base import Experiment, ExperimentConfig
+from flycompile.io import atomic_write_bytes, atomic_write_text
+from flycompile.paths import ROOT
 
 MOTIONS = ROOT / "data" / "motions"
 PAPER_POPULATION = {"ThC": 120, "CTr": 40, "FTi": 300}
@@ -70,7 +70,7 @@ class WindowConfig(BaseModel):
 
 
 def _rw():
-    from ..fit.params import Ranges
+    from flycompile.fit.params import Ranges
 
     return Ranges()
 
@@ -92,7 +92,7 @@ class FitConfig(ExperimentConfig):
     armature: Optional[float] = Field(
         default=None, ge=0, description="override every DoF's armature, g·mm² (None: the spec's). The paper's "
                                         "OpenSim model has none, but 0 is unstable at a 1e-4 s step; 5e-5 is stable "
-                                        "(flycompile.passive)")
+                                        "(flycompile.model.passive)")
     excitation_updates_per_frame: int = Field(default=2, ge=1)
     max_speed_rad_s: float = Field(default=2000.0, gt=0)
     max_deviation_rad: float = Field(default=2 * math.pi, gt=0)
@@ -126,10 +126,9 @@ class Fit(Experiment):
     callback = None
 
     def _run(self, model, config: FitConfig, rng, outdir: Path) -> dict:
-        from ..fit.params import Ranges
-        from ..fit.problem import EvalSettings, JointEvaluator, Pool, Window
-
-        from ..passive import override_passive
+        from flycompile.fit.params import Ranges
+        from flycompile.fit.problem import EvalSettings, JointEvaluator, Pool, Window
+        from flycompile.model.passive import override_passive
 
         ranges = Ranges.model_validate(config.ranges)
         spec_model = model  # the fitted spec extends the spec itself, not the run's passive override
@@ -204,8 +203,8 @@ def fit_joint(ev, setup, pool, config, group, seed, ckpt_path: Path, *, callback
     from pymoo.operators.crossover.sbx import SBX
     from pymoo.operators.mutation.pm import PM
 
-    from ..fit import checkpoint
-    from ..fit.problem import evaluate_population, make_problem
+    from flycompile.fit import checkpoint
+    from flycompile.fit.problem import evaluate_population, make_problem
 
     space = ev.space
     Dj = len(ev.dofs)
@@ -360,7 +359,7 @@ def _convergence_plot(path: Path, results) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .replay import _png
+    from flycompile.experiments.replay import _png
 
     fig, axes = plt.subplots(1, len(results), figsize=(4.2 * len(results), 3.4), squeeze=False)
     for ax, (g, r) in zip(axes[0], results.items()):
@@ -379,7 +378,7 @@ def _convergence_plot(path: Path, results) -> None:
 def _write_specs(model, config, results, outdir: Path, seeds):
     import pymoo
 
-    from ..fit.spec_out import fitted_spec_text, mirror_spec_text
+    from flycompile.model.derived import fitted_spec_text, mirror_spec_text
 
     base = Path(model.source) if model.source else None
     if base is None or not base.is_file():
@@ -404,7 +403,7 @@ def _write_specs(model, config, results, outdir: Path, seeds):
               "Do not edit by hand; rerun the fit.")
     joints = None
     if config.armature is not None:  # the muscles were fitted with this armature: the fitted leg keeps it
-        from ..passive import restated_joints
+        from flycompile.model.passive import restated_joints
 
         joints = restated_joints(base, {"armature": config.armature},
                                  source=f"the armature the fit ran with (flycompile run fit --set armature="
@@ -424,9 +423,9 @@ def _write_specs(model, config, results, outdir: Path, seeds):
 
 def _replays(model, spec_path: Path, config, outdir: Path) -> dict:
     """Whole-leg replay (ID → SO → FD, all joints free) of the original and the fitted model on each window."""
-    from .. import load_model
-    from ..fit.problem import Window, load_window
-    from .replay import replay, write_outputs
+    from flycompile import load_model
+    from flycompile.experiments.replay import replay, write_outputs
+    from flycompile.fit.problem import Window, load_window
 
     fitted = load_model(spec_path)  # carries the fit's armature (restated joints) when it ran with one
     out = {}

@@ -80,10 +80,10 @@ from typing import Literal, Optional, Union
 import numpy as np
 from pydantic import Field
 
-from ..errors import FlycompileError, suggest
-from ..io import atomic_write_text
-from ..viz.video import VIDEO_DESCRIPTION, VideoSetting
-from .base import Experiment, ExperimentConfig
+from flycompile.errors import FlycompileError, suggest
+from flycompile.experiments.base import Experiment, ExperimentConfig
+from flycompile.io import atomic_write_text
+from flycompile.viz.video import VIDEO_DESCRIPTION, VideoSetting
 
 AXES = ("x", "y", "z")
 
@@ -99,7 +99,7 @@ class MujocoLandmarks:
     def __init__(self, model, landmarks, mjmodel=None):
         import mujoco
 
-        from ..mujoco_util import compile_mjmodel, dof_indices, qpos_indices, site_ids
+        from flycompile.sim.mjmodel import compile_mjmodel, dof_indices, qpos_indices, site_ids
 
         self.model = model
         self.landmarks = tuple(landmarks)
@@ -131,7 +131,7 @@ class MujocoLandmarks:
         return self.d.site_xpos[self.sites].copy(), J
 
     def body_rotation(self, body: str, q) -> np.ndarray:
-        from ..mujoco_util import body_ids
+        from flycompile.sim.mjmodel import body_ids
 
         self.positions(q)
         return self.d.xmat[body_ids(self.m, [body])[0]].reshape(3, 3).copy()
@@ -143,7 +143,7 @@ class NumpyLandmarks:
     engine = "numpy"
 
     def __init__(self, model, landmarks):
-        from .. import kinematics as K
+        from flycompile.model import kinematics as K
 
         self.model = model
         self.K = K
@@ -199,7 +199,7 @@ def landmark_engine(model, landmarks, engine: str = "mujoco"):
 def read_keypoints(path, landmarks, *, leg: str = "", keypoint_columns: Optional[dict] = None,
                    time_column: Optional[str] = "time_s", rate_hz: Optional[float] = None):
     """(t (T,) s, P (T, L, 3) mm, valid (T,) bool) from a keypoint CSV/NPZ; NaN keypoints make a frame invalid."""
-    from ..motion import MotionError, Table, _check_time, read_table
+    from flycompile.motion.core import MotionError, Table, _check_time, read_table
 
     table = path if isinstance(path, Table) else read_table(path)
     path = table.path
@@ -343,7 +343,7 @@ def segment_lengths_model(kin, model, n_check: int = 4, rng=None) -> tuple[np.nd
 
 def make_alignment(cfg: IKConfig, model, kin, landmarks, P, valid, table) -> Alignment:
     """The Alignment for a recording P (T, L, 3) read from `table`, from the config (see the module docstring)."""
-    from ..kinematics import euler_xyz_matrix
+    from flycompile.model.kinematics import euler_xyz_matrix
 
     q0 = model.default_q()
     X0 = kin.positions(q0)
@@ -612,7 +612,7 @@ class InverseKinematics(Experiment):
 
     def _run(self, model, config: IKConfig, rng, outdir: Path) -> dict:
         if config.video:
-            from ..viz.video import require_video_support
+            from flycompile.viz.video import require_video_support
 
             require_video_support()  # before the work, not after it
         res = solve_ik(model, config, rng=rng)
@@ -624,7 +624,7 @@ class InverseKinematics(Experiment):
 
 def ik_video(model, res: dict, path: Path, setting) -> dict:
     """MP4 of the solved frames with the aligned keypoints (the IK targets) as reference spheres."""
-    from ..viz.video import video_settings, write_video
+    from flycompile.viz.video import video_settings, write_video
 
     keep = res["selected"] & np.all(np.isfinite(res["q"]), axis=1)
     if not keep.any():
@@ -657,7 +657,7 @@ def solve_ik(model, config: IKConfig | dict, *, rng=None, kin=None) -> dict:
     if len(fitted) < 2:
         raise FlycompileError("ik: need at least two landmarks (an origin and one more)")
     # landmarks reported but not fitted: the model's others that the recording has (chain order kept)
-    from ..motion import read_table
+    from flycompile.motion.core import read_table
 
     table = read_table(cfg.keypoints)
     have = set(table.columns)
@@ -746,7 +746,7 @@ def solve_ik(model, config: IKConfig | dict, *, rng=None, kin=None) -> dict:
 
 def bout_motion(res: dict, k: int, model, resample_hz: Optional[float]):
     """The Motion of bout k (bad: missing keypoints or a DoF at a limit), optionally resampled."""
-    from ..motion import smooth_motion
+    from flycompile.motion.core import smooth_motion
 
     a, b = res["bouts"][k]
     good = ~res["bad"][a:b]
@@ -809,7 +809,7 @@ def _fmt(x) -> str:
 
 def write_results(model, cfg: IKConfig, res: dict, outdir: Path) -> dict:
     """angles.csv, motion_bout<k>.npz, angles.png; returns the summary numbers."""
-    from ..motion import save_motion
+    from flycompile.motion.core import save_motion
 
     outdir = Path(outdir)
     dofs, lms = res["dofs"], res["landmarks"]
@@ -846,7 +846,7 @@ def plot_angles(res: dict, path: Path, title: str = "") -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from ..io import atomic_write_bytes
+    from flycompile.io import atomic_write_bytes
 
     dofs = res["dofs"]
     n = len(dofs)

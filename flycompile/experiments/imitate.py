@@ -38,10 +38,10 @@ from typing import Literal, Optional
 import numpy as np
 from pydantic import Field
 
-from ..errors import FlycompileError
-from ..io import atomic_write_text
-from ..viz.video import VIDEO_DESCRIPTION, VideoSetting
-from .base import Experiment, ExperimentConfig
+from flycompile.errors import FlycompileError
+from flycompile.experiments.base import Experiment, ExperimentConfig
+from flycompile.io import atomic_write_text
+from flycompile.viz.video import VIDEO_DESCRIPTION, VideoSetting
 
 EVAL_COLUMNS = ("step", "eval_reward", "eval_d_xpos", "eval_d_qpos", "eval_d_qvel", "train_reward", "train_episodes",
                 "wall_s")
@@ -99,7 +99,7 @@ def _task_kwargs(cfg: ImitateConfig) -> dict:
 
 def _make_env_fn(model, motion, kwargs: dict, seed: int, monitor: bool, mjmodel=None):
     def make():
-        from ..rl.gym import ImitateEnv
+        from flycompile.rl.gym import ImitateEnv
 
         env = ImitateEnv(model, motion, mjmodel=mjmodel, **kwargs)
         if monitor:
@@ -130,8 +130,8 @@ def resolve_model(model, cfg: ImitateConfig, outdir: Path):
     """The Model of the run: the given one, or the spec override of ``cfg.condition`` written to outdir."""
     if cfg.condition is None:
         return model
-    from .. import load_model
-    from ..rl.study import condition_spec
+    from flycompile import load_model
+    from flycompile.rl.study import condition_spec
 
     src = Path(model.source) if model.source else None
     if src is None or not src.is_file():
@@ -253,7 +253,7 @@ def _callback(cfg: ImitateConfig, outdir: Path, eval_env, eval_seed: int, rows: 
 
         def save(self):
             # serialise once, write atomically: a run killed mid-save keeps its previous latest.zip
-            from ..io import atomic_write_bytes
+            from flycompile.io import atomic_write_bytes
 
             buf = io.BytesIO()
             self.model.save(buf)
@@ -303,7 +303,7 @@ class Imitate(Experiment):
         import torch
         from stable_baselines3 import PPO
 
-        from ..rl.env import ImitationEnv, TaskOptions
+        from flycompile.rl.env import ImitationEnv, TaskOptions
 
         seed = int(rng.integers(2**31 - 1))
         kwargs = _task_kwargs(cfg)
@@ -364,7 +364,7 @@ def rollout_policy(model, cfg: ImitateConfig, checkpoint: Path, *, start_frame: 
     """Roll the checkpoint's deterministic policy out over the clip from `start_frame`; arrays per control step."""
     from stable_baselines3 import PPO
 
-    from ..rl.env import ImitationEnv, TaskOptions
+    from flycompile.rl.env import ImitationEnv, TaskOptions
 
     if not Path(checkpoint).is_file():
         raise FlycompileError(f"evaluate: no checkpoint at {checkpoint}")
@@ -443,14 +443,14 @@ def plot_rollout(tr: dict, outdir: Path, prefix: str, title: str = "") -> list[P
 
 def rollout(model, cfg: ImitateConfig, outdir: Path, checkpoint: Path) -> dict:
     if cfg.video:
-        from ..viz.video import require_video_support
+        from flycompile.viz.video import require_video_support
 
         require_video_support()  # before the roll-out, not after it
     tr = rollout_policy(model, cfg, checkpoint)
     files = write_rollout(tr, outdir)
     video = None
     if cfg.video:  # the policy's leg, muscles by activation, the reference motion as a ghost
-        from ..viz.video import video_settings, write_video
+        from flycompile.viz.video import video_settings, write_video
 
         video = write_video(outdir / "rollout.mp4", model, tr["t"], tr["q"], activation=tr["activation"],
                             reference_q=tr["q_ref"], settings=video_settings(cfg.video, reference="ghost"),

@@ -48,9 +48,9 @@ from typing import Literal, Union
 import numpy as np
 from pydantic import Field, field_validator
 
-from ..errors import FlycompileError
-from ..io import atomic_write_bytes, atomic_write_text
-from .base import Experiment, ExperimentConfig
+from flycompile.errors import FlycompileError
+from flycompile.experiments.base import Experiment, ExperimentConfig
+from flycompile.io import atomic_write_bytes, atomic_write_text
 
 # ../shared/data/README.md, "Muscle groups (Miller numbering; roles from Soler et al. 2004, Azevedo et al. 2024)",
 # verbatim; the names are those of flymimic_best_combined.osim (Özdil, Ning et al. 2025) and the bundled foreleg.
@@ -210,7 +210,7 @@ def _compile(model, outdir: Path):
     """Compile with both backends into <outdir>/model/; the MjModel and the .osim path."""
     import mujoco
 
-    from .. import compile_model
+    from flycompile import compile_model
 
     mdir = outdir / "model"
     mj_main = compile_model(model, "mjcf").write(mdir)[0]
@@ -276,7 +276,13 @@ def _opposite_intervals(f, lo: float, hi: float, crossings: list[float], s: int)
 
 
 def run_momentarms(model, config: MomentArmsConfig, outdir: Path) -> dict:
-    from ..momentarm import MujocoMomentArms, OpenSimMomentArms, antagonist_pairs, declared_actions, span_matrix
+    from flycompile.sim.momentarm import (
+        MujocoMomentArms,
+        OpenSimMomentArms,
+        antagonist_pairs,
+        declared_actions,
+        span_matrix,
+    )
 
     if not model.muscles:
         raise FlycompileError(f"momentarms: model '{model.name}' has no muscles")

@@ -4,13 +4,13 @@ Owns the protocol of the paper's muscle-actuated behavioural replay (Özdil, Nin
 and 4), its failure reporting and its results folder:
 
 1. **Inverse dynamics** in MuJoCo on the compiled MJCF, gravity on, passive joint forces split out
-   (:mod:`flycompile.dynamics`, which documents exactly what enters).
-2. **Static optimisation** for all frames at once (:mod:`flycompile.static_opt`): min Σ aᵖ subject to
+   (:mod:`flycompile.sim.dynamics`, which documents exactly what enters).
+2. **Static optimisation** for all frames at once (:mod:`flycompile.sim.static_opt`): min Σ aᵖ subject to
    Σ r·F(a, l, v) + τ_passive = τ_ID, 0 ≤ a_min ≤ a ≤ 1, F from the reference Hill core; optional
    reserve actuators (reported); infeasible frames reported with their torque deficit.
 3. **Forward dynamics** from the reference initial state (q, qd of frame 0; activations of frame 0),
    at the compiled timestep (default 1e-4 s = 10 kHz) with ``core`` actuation
-   (:class:`flycompile.actuation.CoreActuation`: the Hill core computes every muscle's force each
+   (:class:`flycompile.sim.actuation.CoreActuation`: the Hill core computes every muscle's force each
    physics step) or ``native``.  The SO activations are the excitations, linearly interpolated in time
    and held over ``excitation_updates_per_frame`` sub-intervals of each frame (the value at each
    sub-interval's midpoint), and pass through the muscles' activation dynamics.  Reserve torques, if SO
@@ -48,11 +48,10 @@ from typing import Literal, Optional, Union
 import numpy as np
 from pydantic import Field
 
-from ..errors import FlycompileError
-from ..io import atomic_write_bytes, atomic_write_text
-from ..viz.video import VIDEO_DESCRIPTION, VideoSetting
-from .base import Experiment, ExperimentConfig
-
+from flycompile.errors import FlycompileError
+from flycompile.experiments.base import Experiment, ExperimentConfig
+from flycompile.io import atomic_write_bytes, atomic_write_text
+from flycompile.viz.video import VIDEO_DESCRIPTION, VideoSetting
 
 # ----------------------------------------------------------------------------- configuration
 
@@ -62,7 +61,7 @@ class ReplayConfig(ExperimentConfig):
                                     ".motion.yaml sidecar or columns named like the DoFs)")
     leg: Optional[str] = Field(default=None, description="replay one leg of a multi-leg model (e.g. fly.yaml): a "
                                "body-name prefix such as 'LM'; the model is cut to that leg on the thorax "
-                               "(flycompile.legs.select_leg), the other legs are left out")
+                               "(flycompile.model.legs.select_leg), the other legs are left out")
     motion_leg: Optional[str] = Field(default=None, description="leg prefix in the motion's DoF names when it was "
                                       "recorded for another leg: e.g. 'LF' to replay walking.npz on leg RF (DoF "
                                       "names LF -> RF; a mirrored leg takes the same angles)")
@@ -79,14 +78,14 @@ class ReplayConfig(ExperimentConfig):
     infeasibility_weight: float = Field(default=1e4, gt=0, description="exact-penalty weight on torque deficits")
     qp_solver: Literal["daqp", "piqp"] = Field(
         default="daqp", description="the SO QP solver: 'daqp' (dual active set, per frame, warm-started) or 'piqp' "
-                                    "(interior point, the whole batch); the same problem (flycompile.frame_qp)")
+                                    "(interior point, the whole batch); the same problem (flycompile.sim.frame_qp)")
     forward: bool = Field(default=True, description="run forward dynamics after SO")
     timestep: float = Field(default=1e-4, gt=0, description="physics timestep, s (1e-4 = 10 kHz)")
     actuation: Literal["core", "native"] = Field(default="core", description="muscle actuation in forward dynamics")
     armature: Optional[float] = Field(
         default=None, ge=0, description="override every DoF's armature, g·mm² (None: the spec's). The paper's "
                                         "OpenSim model has none, but 0 is unstable at a 1e-4 s step; 5e-5 is stable "
-                                        "(flycompile.passive)")
+                                        "(flycompile.model.passive)")
     excitation_updates_per_frame: int = Field(default=2, ge=1, description="excitation sub-intervals per motion frame")
     reserves_in_forward: bool = Field(default=True, description="apply SO reserve torques in forward dynamics")
     max_speed_rad_s: float = Field(default=2000.0, gt=0, description="instability: |qd| above this")
@@ -116,14 +115,14 @@ def forward_replay(model, mjmodel, motion, activations, *, reserve_torque=None, 
                    max_deviation_rad: float = 2 * math.pi, progress: bool = False) -> ForwardResult:
     """Open-loop forward dynamics of `model` driven by per-frame `activations` (T, M) used as excitations.
 
-    `mjmodel` must be compiled for `actuation` (:func:`flycompile.actuation.compile_for`).  The state
+    `mjmodel` must be compiled for `actuation` (:func:`flycompile.sim.actuation.compile_for`).  The state
     starts at the motion's frame 0 (q, qd) with the activation state at ``activations[0]``.  See the
     module docstring for the interpolation and the instability checks.
     """
     import mujoco
 
-    from ..actuation import make_actuation
-    from ..mujoco_util import dof_indices, qpos_indices
+    from flycompile.sim.actuation import make_actuation
+    from flycompile.sim.mjmodel import dof_indices, qpos_indices
 
     t = np.asarray(motion.t)
     T, D = motion.q.shape
@@ -244,10 +243,10 @@ def replay(model, motion, *, mjmodel=None, exponent: float = 2.0, passive_muscle
            max_speed_rad_s: float = 2000.0, max_deviation_rad: float = 2 * math.pi,
            progress: bool = False) -> ReplayOutput:
     """The whole pipeline on a Motion (in the Model's DoF order); ``mjmodel`` compiled for `actuation`."""
-    from ..actuation import compile_for
-    from ..dynamics import inverse_dynamics
-    from ..plugins import CompileOptions
-    from ..static_opt import static_optimization
+    from flycompile.plugins import CompileOptions
+    from flycompile.sim.actuation import compile_for
+    from flycompile.sim.dynamics import inverse_dynamics
+    from flycompile.sim.static_opt import static_optimization
 
     timings = {}
     if mjmodel is None:
@@ -295,7 +294,7 @@ def csv_text(header, columns) -> str:
 
 def write_outputs(outdir: Path, model, out: ReplayOutput, *, plots: bool = True) -> dict:
     """Write the results folder (see the module docstring); returns the summary numbers."""
-    from ..sto import write_sto
+    from flycompile.motion.sto import write_sto
 
     mo, inv, so, fwd = out.motion, out.inverse, out.so, out.forward
     t = np.asarray(mo.t)
@@ -433,8 +432,8 @@ def _plots(outdir: Path, model, out: ReplayOutput) -> None:
 
 
 def load_reference(model, cfg: ReplayConfig):
-    from ..motion import Motion, load_motion
-    from ..static_opt import opensim_derivatives
+    from flycompile.motion.core import Motion, load_motion
+    from flycompile.sim.static_opt import opensim_derivatives
 
     if cfg.motion_leg and cfg.leg and cfg.motion_leg != cfg.leg:
         mo = _motion_for_leg(cfg, model)
@@ -453,7 +452,7 @@ def load_reference(model, cfg: ReplayConfig):
 
 def _motion_for_leg(cfg: ReplayConfig, model):
     """The motion with `motion_leg` replaced by `leg` in its DoF names, in the (one-leg) model's DoF order."""
-    from ..motion import Motion, MotionError, load_motion
+    from flycompile.motion.core import Motion, MotionError, load_motion
 
     raw = load_motion(cfg.motion, None, columns=cfg.columns)
     names = [n.replace(cfg.motion_leg, cfg.leg) for n in raw.dof_names]
@@ -475,12 +474,12 @@ class Replay(Experiment):
     needs = ("mjcf",)
 
     def _run(self, model, config: ReplayConfig, rng, outdir: Path) -> dict:
-        from ..legs import leg_roots, select_leg
+        from flycompile.model.legs import leg_roots, select_leg
 
-        if config.leg:  # one leg of a multi-leg model (flycompile.legs)
+        if config.leg:  # one leg of a multi-leg model (flycompile.model.legs)
             model = select_leg(model, config.leg)
         elif len(roots := leg_roots(model)) > 1:
-            from ..motion import MotionError, load_motion
+            from flycompile.motion.core import MotionError, load_motion
 
             try:
                 load_motion(config.motion, model, columns=config.columns)
@@ -488,10 +487,10 @@ class Replay(Experiment):
                 raise MotionError(f"{e}\n  model '{model.name}' has {len(roots)} legs ({', '.join(roots)}): to replay "
                                   f"one, set leg=<prefix>, e.g. --set leg={roots[0][:2]}") from None
         if config.video:
-            from ..viz.video import require_video_support
+            from flycompile.viz.video import require_video_support
 
             require_video_support()  # before the work, not after it
-        from ..passive import override_passive
+        from flycompile.model.passive import override_passive
 
         model = override_passive(model, armature=config.armature)
         mo = load_reference(model, config)
@@ -520,7 +519,7 @@ class Replay(Experiment):
 def replay_video(model, out: ReplayOutput, path: Path, setting) -> dict:
     """MP4 of the forward simulation (FD activations) with the reference as a ghost; or of the reference with the
     SO activations when there was no forward dynamics."""
-    from ..viz.video import video_settings, write_video
+    from flycompile.viz.video import video_settings, write_video
 
     s = video_settings(setting, reference="ghost")
     mo, fwd = out.motion, out.forward
@@ -546,8 +545,8 @@ def osim_peer_spec_text(base_spec, *, name_suffix: str = "_osim_peer") -> str:
     """
     import yaml
 
-    from ..load import load_raw
-    from ..passive import restated_joints
+    from flycompile.model.passive import restated_joints
+    from flycompile.spec.load import load_raw
 
     base = Path(base_spec).resolve()
     data, _ = load_raw(base)

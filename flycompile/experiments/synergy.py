@@ -37,9 +37,9 @@ from typing import Literal, Union
 import numpy as np
 from pydantic import Field
 
-from ..errors import FlycompileError
-from ..io import atomic_write_bytes, atomic_write_text
-from .base import Experiment, ExperimentConfig
+from flycompile.errors import FlycompileError
+from flycompile.experiments.base import Experiment, ExperimentConfig
+from flycompile.io import atomic_write_bytes, atomic_write_text
 
 PAPER_CLAIMS = {"source": "Özdil, Ning et al. 2025 (FlyMimic), Fig. 4",
                 "claim": "three synergies explain > 90 % of the variance and the first > 80 % (walking and grooming)",

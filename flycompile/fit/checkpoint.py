@@ -18,8 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import FlycompileError
-from ..io import atomic_write_bytes
+from flycompile.errors import FlycompileError
+from flycompile.io import atomic_write_bytes
 
 FORMAT = "flycompile-fit-checkpoint/1"
 

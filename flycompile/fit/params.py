@@ -28,7 +28,7 @@ from typing import Optional
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from ..errors import FlycompileError
+from flycompile.errors import FlycompileError
 
 
 class Ranges(BaseModel):
@@ -140,7 +140,7 @@ class ParamSpace:
 
     def muscle_params(self, model, values):
         """:class:`~flycompile.muscle.MuscleParams` with fields (P, n) for the decoded ``values`` (P, n, 4)."""
-        from ..static_opt import muscle_params
+        from flycompile.sim.static_opt import muscle_params
 
         base = muscle_params(model, [v.name for v in self.muscles])
         P, n = values.shape[:2]

@@ -13,12 +13,12 @@ One :class:`JointEvaluator` per joint (muscle ``group``: ThC, CTr, FTi) evaluate
    unit segment directions u_k, moment arm ``r = −∂L/∂q`` (OpenSim sign) and lengthening speed
    ``v = −r·qd``.  Exact (tests compare with MuJoCo's ``ten_length``/``ten_J`` on a model whose
    ``site_pos`` was moved, to 1e-12).
-2. **Static optimisation**, exactly the problem of :func:`flycompile.static_opt.static_optimization`
+2. **Static optimisation**, exactly the problem of :func:`flycompile.sim.static_opt.static_optimization`
    (p = 2, passive muscle forces, the raised lower bounds, the exact L1 penalty ``W`` on torque deficits
    in units of each DoF's muscle capacity) restricted to the joint's muscles and DoFs — it separates
    exactly, since a joint's muscles have no moment arm about another joint's DoFs — for all P × T frames
-   by the same solver (:mod:`flycompile.frame_qp`: DAQP per frame, warm-started along each candidate's
-   motion).  Tests check it against :func:`~flycompile.static_opt.static_optimization`.
+   by the same solver (:mod:`flycompile.sim.frame_qp`: DAQP per frame, warm-started along each candidate's
+   motion).  Tests check it against :func:`~flycompile.sim.static_opt.static_optimization`.
 3. **Forward dynamics**, the protocol of :func:`flycompile.experiments.replay.forward_replay` (10 kHz,
    SO activations as excitations interpolated at sub-interval midpoints, the reference Hill core each
    physics step, ``mj_step1`` → core force → ``ctrl = −F`` → ``mj_step2``), all candidates in
@@ -56,9 +56,8 @@ from typing import Optional
 
 import numpy as np
 
-from ..errors import FlycompileError
-from .params import ParamSpace, Ranges
-
+from flycompile.errors import FlycompileError
+from flycompile.fit.params import ParamSpace, Ranges
 
 # ----------------------------------------------------------------------------- reference data
 
@@ -93,7 +92,7 @@ def quiet_mujoco_warnings():
 
 
 def load_window(model, w: Window):
-    from ..motion import Motion, load_motion
+    from flycompile.motion.core import Motion, load_motion
 
     mo = load_motion(w.motion, model)
     t = np.asarray(mo.t)
@@ -125,13 +124,13 @@ class _Ref:
 def static_opt_batch(params, L, V, R, tau_net, *, weight: float = 1e4, solver: str = "daqp"):
     """SO for P candidates × T frames of one joint (params fields (P, n); L, V (P, T, n); R (P, T, n, D); tau (T, D)).
 
-    The formulation of :func:`flycompile.static_opt.static_optimization` (module docstring there);
+    The formulation of :func:`flycompile.sim.static_opt.static_optimization` (module docstring there);
     returns activations (P, T, n), the number of infeasible frames (P,) and of frames the active-set solver
     handed to the interior-point fallback (P,).  Frames are warm-started within a candidate only, so a
     candidate's activations do not depend on the batch it is evaluated in.
     """
-    from ..frame_qp import FrameQP, solve_frames
-    from ..muscle import force_coefficients
+    from flycompile.muscle import force_coefficients
+    from flycompile.sim.frame_qp import FrameQP, solve_frames
 
     P, T, n = L.shape
     D = R.shape[-1]
@@ -197,10 +196,10 @@ class JointEvaluator:
                  settings: EvalSettings = EvalSettings()):
         import mujoco
 
-        from ..actuation import CoreForce, compile_for  # noqa: F401  (CoreForce used in forward)
-        from ..dynamics import inverse_dynamics
-        from ..mujoco_util import dof_indices, qpos_indices
-        from ..plugins import CompileOptions
+        from flycompile.plugins import CompileOptions
+        from flycompile.sim.actuation import CoreForce, compile_for  # noqa: F401  (CoreForce used in forward)
+        from flycompile.sim.dynamics import inverse_dynamics
+        from flycompile.sim.mjmodel import dof_indices, qpos_indices
 
         self.model, self.group, self.settings = model, group, settings
         names = [m.name for m in model.muscles if m.group == group]
@@ -316,9 +315,9 @@ class JointEvaluator:
         """Lockstep FD of P candidates on one window; returns q (P, T, Dj) (NaN after failure), failure reasons."""
         import mujoco
 
-        from .. import steploop
-        from ..actuation import CoreForce, CurveTable
-        from ..muscle import activation_step
+        from flycompile.muscle import activation_step
+        from flycompile.sim import steploop
+        from flycompile.sim.actuation import CoreForce, CurveTable
 
         s = self.settings
         X = np.atleast_2d(X)
@@ -392,7 +391,7 @@ class JointEvaluator:
                 tq = ((1.0 - w) * tau[k] + w * tau[k + 1])[list(self.other)]
                 for p in alive:
                     datas[p].qfrc_applied[ov] = tq
-                if jit is not None:  # the compiled loop (flycompile.steploop): same equations, no Python per step
+                if jit is not None:  # the compiled loop (flycompile.sim.steploop): same equations, no Python per step
                     al = np.array(alive, dtype=np.intp)
                     a0 = np.ascontiguousarray(act[al])
                     ends = np.empty((ns, len(al), n))

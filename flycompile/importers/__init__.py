@@ -6,8 +6,8 @@
 
 from __future__ import annotations
 
-from .osim import OsimImportError, import_osim, import_osim_to_file, parse_units, relative_meshes
-from .specyaml import dump_spec_yaml, write_spec_yaml
+from flycompile.importers.osim import OsimImportError, import_osim, import_osim_to_file, parse_units, relative_meshes
+from flycompile.importers.specyaml import dump_spec_yaml, write_spec_yaml
 
 __all__ = ["import_osim", "import_osim_to_file", "write_spec_yaml", "dump_spec_yaml", "relative_meshes",
            "parse_units", "OsimImportError"]

@@ -52,9 +52,9 @@ from typing import Iterable, Mapping, Optional, Sequence
 
 import numpy as np
 
-from ..errors import FlycompileError
-from ..kinematics import axis_angle_matrix, euler_xyz_matrix, matrix_to_euler_xyz
-from ..units import FORCE_SI, LENGTH_SI, MASS_SI, TIME_TO_S
+from flycompile.errors import FlycompileError
+from flycompile.model.kinematics import axis_angle_matrix, euler_xyz_matrix, matrix_to_euler_xyz
+from flycompile.units import FORCE_SI, LENGTH_SI, MASS_SI, TIME_TO_S
 
 log = logging.getLogger(__name__)
 
@@ -907,8 +907,8 @@ class _Importer:
 def _validate(data: dict, file: str) -> None:
     import pydantic
 
-    from ..spec import Spec
-    from ..validate import semantic_problems
+    from flycompile.spec.language import Spec
+    from flycompile.spec.validate import semantic_problems
 
     try:
         spec = Spec.model_validate(data)
@@ -916,7 +916,7 @@ def _validate(data: dict, file: str) -> None:
         raise OsimImportError(file, "the imported model is not a valid spec:\n" + str(e)) from None
     problems = semantic_problems(spec)
     if problems:
-        from ..errors import format_path
+        from flycompile.errors import format_path
 
         raise OsimImportError(file, "the imported model is not a valid spec:\n" +
                               "\n".join(f"  {format_path(p)}: {msg}" for p, msg in problems))
@@ -956,7 +956,7 @@ def relative_meshes(data: dict, base_dir: str | Path) -> dict:
 def import_osim_to_file(osim_path: str | Path, out_path: str | Path, *, keep: Optional[str] = None, units=None,
                         mesh_search: Iterable[str | Path] = ()) -> list[str]:
     """Import an .osim file and write the spec YAML (mesh paths relative to the output); returns the warnings."""
-    from .specyaml import write_spec_yaml
+    from flycompile.importers.specyaml import write_spec_yaml
 
     warnings: list[str] = []
     data = import_osim(osim_path, keep=keep, units=units, mesh_search=mesh_search, warnings=warnings)

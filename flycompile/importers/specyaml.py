@@ -188,7 +188,7 @@ def dump_spec_yaml(data: dict, *, header: str = "", comments: Mapping[tuple, str
 
 def write_spec_yaml(data: dict, path: str | Path, *, header: str = "", comments: Mapping[tuple, str] | None = None) -> Path:
     """Write spec data as YAML atomically; same data -> byte-identical file."""
-    from ..io import atomic_write_text
+    from flycompile.io import atomic_write_text
 
     return atomic_write_text(path, dump_spec_yaml(data, header=header, comments=comments))
 

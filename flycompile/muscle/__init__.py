@@ -7,14 +7,14 @@ curves (:mod:`.curves`) and the muscle mechanics plus activation dynamics
 (:mod:`.millard`).
 """
 
-from .bezier import SegmentedQuinticBezier, corner_control_points, scale_curviness
-from .curves import (
+from flycompile.muscle.bezier import SegmentedQuinticBezier, corner_control_points, scale_curviness
+from flycompile.muscle.curves import (
     ActiveForceLengthCurve,
     FiberForceLengthCurve,
     ForceVelocityCurve,
     TendonForceLengthCurve,
 )
-from .millard import (
+from flycompile.muscle.millard import (
     DEFAULT_CURVES,
     MillardCurves,
     MillardState,

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..fixedorder import mul
+from flycompile.fixedorder import mul
 
 __all__ = ["scale_curviness", "corner_control_points", "SegmentedQuinticBezier"]
 

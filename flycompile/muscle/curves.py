@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .bezier import SegmentedQuinticBezier, corner_control_points, scale_curviness
+from flycompile.muscle.bezier import SegmentedQuinticBezier, corner_control_points, scale_curviness
 
 __all__ = [
     "ActiveForceLengthCurve",

@@ -6,8 +6,8 @@ from typing import Sequence
 
 import numpy as np
 
-from ..errors import FlycompileError
-from .millard import MuscleParams
+from flycompile.errors import FlycompileError
+from flycompile.muscle.millard import MuscleParams
 
 
 def params_from_model(model, names: Sequence[str] | None = None, *, purpose: str = "the reference core") -> MuscleParams:

@@ -40,7 +40,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .curves import (
+from flycompile.muscle.curves import (
     ActiveForceLengthCurve,
     FiberForceLengthCurve,
     ForceVelocityCurve,

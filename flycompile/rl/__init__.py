@@ -7,12 +7,12 @@ Importing this package registers the gymnasium id if gymnasium is installed (the
 
 from __future__ import annotations
 
-from .env import ImitationEnv, TaskOptions, imitation_reward, kinematic_targets
+from flycompile.rl.env import ImitationEnv, TaskOptions, imitation_reward, kinematic_targets
 
 ENV_ID = "flycompile/Imitate-v0"
 
 try:  # gymnasium is optional (the `imitate` extra)
-    from .gym import register as _register
+    from flycompile.rl.gym import register as _register
 
     _register()
 except ImportError:  # pragma: no cover - without gymnasium the numpy env still works

@@ -10,7 +10,7 @@ Physics and control (the paper's settings):
 * Physics at 10 kHz (the compiled MJCF's ``timestep`` 1e-4 s), control at 500 Hz: an action is held for
   ``n_sub = 20`` physics steps (zero-order hold), one control step = one frame of the 500 Hz clip.
 * Only the model's free DoFs move (the bundled foreleg: the left foreleg's 7; the thorax is welded).
-* Actuation (:mod:`flycompile.actuation`): ``native`` (MuJoCo muscles whose curves the MJCF backend fits to
+* Actuation (:mod:`flycompile.sim.actuation`): ``native`` (MuJoCo muscles whose curves the MJCF backend fits to
   the Millard core; C loop, ~6x faster) or ``core`` (the reference Millard core evaluated in numpy at every
   physics step through tendon actuators).  Default ``native`` for throughput (benchmarks/bench_imitate.py).
 
@@ -61,7 +61,7 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from ..errors import FlycompileError
+from flycompile.errors import FlycompileError
 
 __all__ = ["TaskOptions", "ImitationEnv", "Reference", "kinematic_targets", "imitation_reward", "dm_env",
            "TRACKED_BODIES", "QVEL_SCALE", "default_motion_path"]
@@ -75,7 +75,7 @@ REWARD_WEIGHTS = (5.0, 5.0, 3.0)  # xpos (1/mm), qpos (1/rad), qvel (s/rad): the
 
 def default_motion_path() -> Path:
     """The bundled walking clip (data/motions/walking.npz, 500 Hz, model DoF order)."""
-    from ..paths import ROOT
+    from flycompile.paths import ROOT
 
     p = ROOT / "data" / "motions" / "walking.npz"
     if not p.is_file():
@@ -96,7 +96,7 @@ class TaskOptions:
     random_start: bool = True
 
     def __post_init__(self):
-        from ..actuation import ACTUATION_MODES
+        from flycompile.sim.actuation import ACTUATION_MODES
 
         if self.actuation not in ACTUATION_MODES:
             raise FlycompileError(f"unknown actuation '{self.actuation}'. Available: {', '.join(ACTUATION_MODES)}")
@@ -134,7 +134,7 @@ def kinematic_targets(mjmodel, dof_names: Sequence[str], q: np.ndarray, bodies: 
     """World positions (K, n_body, 3) of `bodies` when the compiled model is put at each row of `q` (mj_kinematics)."""
     import mujoco
 
-    from ..mujoco_util import body_ids, qpos_indices
+    from flycompile.sim.mjmodel import body_ids, qpos_indices
 
     d = mujoco.MjData(mjmodel)
     qi, bi = qpos_indices(mjmodel, dof_names), body_ids(mjmodel, bodies)
@@ -164,10 +164,10 @@ def imitation_reward(xpos, q, qd, ref_xpos, ref_q, ref_qd) -> tuple[float, tuple
 
 
 def _load(spec, motion, control_hz: float):
-    from .. import load_model
-    from ..model import Model
-    from ..motion import Motion, load_motion
-    from ..paths import default_spec
+    from flycompile import load_model
+    from flycompile.model.ir import Model
+    from flycompile.motion.core import Motion, load_motion
+    from flycompile.paths import default_spec
 
     model = spec if isinstance(spec, Model) else load_model(spec if spec is not None else default_spec())
     if not isinstance(motion, Motion):
@@ -196,9 +196,9 @@ class ImitationEnv:
     def __init__(self, spec=None, motion=None, options: TaskOptions | None = None, *, mjmodel=None, seed=None):
         import mujoco
 
-        from ..actuation import compile_for, make_actuation
-        from ..mujoco_util import body_ids, dof_indices, qpos_indices
-        from ..plugins import CompileOptions
+        from flycompile.plugins import CompileOptions
+        from flycompile.sim.actuation import compile_for, make_actuation
+        from flycompile.sim.mjmodel import body_ids, dof_indices, qpos_indices
 
         self.options = opt = options or TaskOptions()
         self.model, self.motion = _load(spec, motion, opt.control_hz)

@@ -21,7 +21,7 @@ import gymnasium
 import numpy as np
 from gymnasium import spaces
 
-from .env import ImitationEnv, TaskOptions
+from flycompile.rl.env import ImitationEnv, TaskOptions
 
 ENV_ID = "flycompile/Imitate-v0"
 
@@ -35,7 +35,7 @@ class ImitateEnv(gymnasium.Env):
         fields = {f.name for f in dataclasses.fields(TaskOptions)}
         unknown = sorted(set(options) - fields)
         if unknown:
-            from ..errors import FlycompileError
+            from flycompile.errors import FlycompileError
 
             raise FlycompileError(f"unknown option(s) {unknown}. Valid: spec, motion, mjmodel, {', '.join(sorted(fields))}")
         if "bodies" in options:

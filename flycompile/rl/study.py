@@ -68,8 +68,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import FlycompileError
-from ..io import atomic_write_bytes, atomic_write_text
+from flycompile.errors import FlycompileError
+from flycompile.io import atomic_write_bytes, atomic_write_text
 
 ARMATURE = 5e-4  # g mm^2
 DAMPING = 0.02  # uN mm s/rad
@@ -115,7 +115,7 @@ def condition_spec(base_spec: str | Path, condition: str, path: str | Path) -> P
     """Write the spec that ``extends`` `base_spec` with the passive properties of `condition`; returns its path."""
     import yaml
 
-    from ..load import load_raw
+    from flycompile.spec.load import load_raw
 
     base_spec, path = Path(base_spec).resolve(), Path(path)
     data, _ = load_raw(base_spec)
@@ -184,8 +184,8 @@ def run_one(spec: str, condition: str, seed: int, config: dict, outdir: str, bud
         return {**r, "status": "skipped"}
     import torch
 
-    from .. import load_model
-    from ..experiments.imitate import Imitate, ImitateConfig, resolve_model, rollout_policy, write_rollout
+    from flycompile import load_model
+    from flycompile.experiments.imitate import Imitate, ImitateConfig, resolve_model, rollout_policy, write_rollout
 
     torch.set_num_threads(int(config.get("torch_threads", 1)) or 1)
     if state == "new":  # a restart (e.g. a fresh clone without checkpoints): drop the outputs of an older budget
@@ -208,7 +208,7 @@ def run_one(spec: str, condition: str, seed: int, config: dict, outdir: str, bud
 
 
 def _rel(p: Path) -> str:
-    from ..paths import ROOT
+    from flycompile.paths import ROOT
 
     p = Path(p).resolve()
     try:
@@ -218,7 +218,7 @@ def _rel(p: Path) -> str:
 
 
 def _abs(p: str) -> Path:
-    from ..paths import ROOT
+    from flycompile.paths import ROOT
 
     q = Path(p)
     return q if q.is_absolute() else ROOT / q
@@ -237,8 +237,8 @@ def read_manifest(work: Path) -> dict | None:
 def plan_study(*, work: Path, spec=None, steps=None, seeds=None, conditions=None, extra=None, resume=False,
                command=None) -> dict:
     """Create or update WORK/study.json (checking a resumed study's config) and return it."""
-    from ..experiments.imitate import ImitateConfig
-    from ..paths import default_spec
+    from flycompile.experiments.imitate import ImitateConfig
+    from flycompile.paths import default_spec
 
     work = Path(work)
     old = read_manifest(work)
@@ -467,7 +467,7 @@ class RunData:
 
 def collect_runs(work: Path, budget: int | None = None) -> tuple[dict, int, dict | None]:
     """{(condition, seed): RunData} of every run with an evaluation, the budget analysed, the manifest."""
-    from ..experiments.imitate import read_csv
+    from flycompile.experiments.imitate import read_csv
 
     work = Path(work)
     man = read_manifest(work)
@@ -513,7 +513,7 @@ def _kfmt(n: float) -> str:
 
 def analyse(work: Path, outdir: Path, budget: int | None = None) -> dict:
     """Analyse every run under `work` (finished or not) into `outdir`; returns the summary (+ tests)."""
-    from ..experiments.imitate import read_csv, write_csv
+    from flycompile.experiments.imitate import read_csv, write_csv
 
     work, outdir = Path(work).resolve(), Path(outdir).resolve()
     runs, budget, man = collect_runs(work, budget)
@@ -637,7 +637,7 @@ def plot_study(curves, groups, act, runs, best, by_cond, outdir: Path, title: st
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from ..experiments.imitate import read_csv
+    from flycompile.experiments.imitate import read_csv
 
     cidx = {c: i for i, c in enumerate(CONDITIONS)}
     fig, ax = plt.subplots(figsize=(7, 4.2))
@@ -711,7 +711,7 @@ def status_table(work: Path) -> str:
     man = read_manifest(work)
     if man is None:
         raise FlycompileError(f"no study at {work} (no {MANIFEST})")
-    from ..experiments.imitate import read_csv
+    from flycompile.experiments.imitate import read_csv
 
     budget = int(man["budget"])
     lines = [f"study {work}: budget {budget} steps, {man['seeds']} seeds, conditions {' '.join(man['conditions'])}"]

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from importlib import import_module
 
-from ..errors import FlycompileError, suggest
+from flycompile.errors import FlycompileError, suggest
 
 #: template name -> module (each has ``generate_file(params_path, output, overrides=None)``)
 TEMPLATES = {"insect-leg": "flycompile.templates.insect_leg"}

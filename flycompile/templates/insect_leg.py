@@ -51,9 +51,9 @@ import pydantic
 import yaml
 from pydantic import BaseModel, Field, field_validator, model_validator
 
-from ..errors import FlycompileError, Problem, SpecError, suggest
-from ..kinematics import axis_angle_matrix, euler_xyz_matrix
-from ..spec import (
+from flycompile.errors import FlycompileError, Problem, SpecError, suggest
+from flycompile.model.kinematics import axis_angle_matrix, euler_xyz_matrix
+from flycompile.spec.language import (
     Frame,
     NonNegativeNumber,
     PositiveNumber,
@@ -494,7 +494,7 @@ def _model_at(path: tuple):
 
 
 def _problems(err: pydantic.ValidationError, data, locs) -> list[Problem]:
-    from ..yamlpos import locate
+    from flycompile.spec.yamlpos import locate
 
     out, seen = [], set()
     for e in err.errors():
@@ -556,7 +556,7 @@ def apply_overrides(data: dict, overrides: dict) -> dict:
 
 def load_params(path: str | Path, overrides: dict | None = None) -> InsectLegParams:
     """Read and validate a parameter file (errors name file:line:column and the valid keys)."""
-    from ..yamlpos import load_yaml
+    from flycompile.spec.yamlpos import load_yaml
 
     data, locs = load_yaml(path)
     if not isinstance(data, dict):
@@ -572,7 +572,7 @@ def load_params(path: str | Path, overrides: dict | None = None) -> InsectLegPar
 
 def _check(spec_data: dict) -> None:
     """The generated spec must validate (a failure here is a template bug, reported as such)."""
-    from ..validate import semantic_problems
+    from flycompile.spec.validate import semantic_problems
 
     try:
         spec = Spec.model_validate(spec_data)
@@ -598,7 +598,7 @@ def to_yaml(spec_data: dict, *, params_name: str = "", output_name: str = "") ->
 
 def generate_file(params_path: str | Path, output: str | Path, overrides: dict | None = None) -> dict:
     """Parameters file -> spec file (written atomically); returns the spec data."""
-    from ..io import atomic_write_text
+    from flycompile.io import atomic_write_text
 
     params_path, output = Path(params_path), Path(output)
     params = load_params(params_path, overrides)

@@ -26,7 +26,7 @@ import os
 import sys
 import threading
 
-from ..errors import FlycompileError
+from flycompile.errors import FlycompileError
 
 BACKENDS = ("egl", "osmesa", "glfw")
 _ALIASES = {"glx": "glfw"}  # MuJoCo's gl_context uses its GLFW context for MUJOCO_GL=glx too

@@ -39,8 +39,8 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from ..errors import FlycompileError
-from . import colors
+from flycompile.errors import FlycompileError
+from flycompile.viz import colors
 
 CAMERAS = ("lateral", "frontal", "dorsal", "oblique")
 REFERENCE_MODES = ("ghost", "keypoints", "beside", "none")
@@ -82,7 +82,7 @@ def parse_pose(model, pose: str | Sequence[float] | None, frame: Optional[int] =
     if not Path(path).is_file():
         raise FlycompileError(f"pose '{pose}': not 'default', 'mid', 'zero' or an existing motion file "
                               "(e.g. data/motions/walking.npz:120)")
-    from ..motion import load_motion
+    from flycompile.motion.core import load_motion
 
     mo = load_motion(path, model)
     k = 0 if k is None else k
@@ -130,7 +130,7 @@ def camera_directions(name: str, axes: np.ndarray, side: float) -> tuple[np.ndar
         eye = s * left * math.cos(el) * math.cos(az) + a * math.cos(el) * math.sin(az) + z * math.sin(el)
         f, u = -eye, z
     else:
-        from ..errors import suggest
+        from flycompile.errors import suggest
 
         raise FlycompileError(f"camera: {suggest(name, CAMERAS, 'camera preset')}")
     f = _unit(f)
@@ -164,7 +164,7 @@ class LegRenderer:
 
     def __init__(self, model, *, width: int = 640, height: int = 480, panels: int = 1, landmarks: bool = False,
                  joint_axes: bool = False, labels: bool = True, multisample: int = 4):
-        from .gl import import_mujoco
+        from flycompile.viz.gl import import_mujoco
 
         mujoco = import_mujoco()
 
@@ -179,7 +179,7 @@ class LegRenderer:
         self._mj = mujoco
         self.m = self._build(model)
         m = self.m
-        from ..mujoco_util import qpos_indices
+        from flycompile.sim.mjmodel import qpos_indices
 
         self.qadr = np.array(qpos_indices(m, model.dof_names), dtype=int)
         self.d = mujoco.MjData(m)
@@ -214,7 +214,7 @@ class LegRenderer:
         self.scn = mujoco.MjvScene(m, maxgeom=max(1000, 4 * m.ngeom + 4 * m.nsite + 64 * m.ntendon))
         self.scn_ref = mujoco.MjvScene(m, maxgeom=max(1000, 4 * m.ngeom + 4 * m.nsite + 64 * m.ntendon)) \
             if panels > 1 else None
-        from .gl import RenderingUnavailable, create_context
+        from flycompile.viz.gl import RenderingUnavailable, create_context
 
         self._ctx = create_context(self.width * self.panels, self.height)
         try:
@@ -223,7 +223,7 @@ class LegRenderer:
             mujoco.mjr_setBuffer(int(mujoco.mjtFramebuffer.mjFB_OFFSCREEN.value), self.con)
         except Exception as e:  # noqa: BLE001 - a context without the GL features MuJoCo needs
             self._free_ctx()
-            from .gl import INSTALL_HINT
+            from flycompile.viz.gl import INSTALL_HINT
 
             raise RenderingUnavailable(f"MuJoCo could not set up rendering in the OpenGL context ({type(e).__name__}: "
                                        f"{e}).\n{INSTALL_HINT}") from None
@@ -236,8 +236,8 @@ class LegRenderer:
     def _build(self, model):
         """The compiled MJCF plus a skybox, the view camera and an off-screen buffer of our size."""
         mujoco = self._mj
-        from .. import compile_model
-        from ..plugins import CompileOptions
+        from flycompile import compile_model
+        from flycompile.plugins import CompileOptions
 
         art = compile_model(model, "mjcf", CompileOptions(extra={"actuation": "core"}))
         with tempfile.TemporaryDirectory(prefix="flycompile-render-") as tmp:
@@ -390,7 +390,7 @@ class LegRenderer:
         return self.view
 
     def _apply_view(self, view: View):
-        from ..kinematics import matrix_to_quat
+        from flycompile.model.kinematics import matrix_to_quat
 
         f, u = np.asarray(view.forward, dtype=float), np.asarray(view.up, dtype=float)
         r = np.cross(f, u)
@@ -424,7 +424,7 @@ class LegRenderer:
         """
         mj, m = self._mj, self.m
         if reference not in REFERENCE_MODES:
-            from ..errors import suggest
+            from flycompile.errors import suggest
 
             raise FlycompileError(f"reference: {suggest(reference, REFERENCE_MODES, 'mode')}")
         if reference == "beside" and self.panels < 2:
@@ -556,7 +556,7 @@ class LegRenderer:
 
     def landmark_positions(self, q) -> np.ndarray:
         """(L, 3) world positions of the model's landmarks at pose q (for reference keypoints)."""
-        from ..mujoco_util import site_ids
+        from flycompile.sim.mjmodel import site_ids
 
         self._pose(self.d_ref, q)
         ids = site_ids(self.m, [lm.name for lm in self.model.landmarks])
@@ -588,7 +588,7 @@ def render_png(model, path, *, pose=None, frame: Optional[int] = None, camera: s
     """Render `model` at a pose (see :func:`parse_pose`) to a PNG, written atomically; returns what was drawn."""
     import time
 
-    from ..io import atomic_write_bytes
+    from flycompile.io import atomic_write_bytes
 
     q = parse_pose(model, pose, frame)
     t0 = time.perf_counter()
@@ -598,7 +598,7 @@ def render_png(model, path, *, pose=None, frame: Optional[int] = None, camera: s
         text = title if title is not None else f"{model.name}  ({camera})"
         img = r.render(q, view=view, text=text, legend="groups" if legend else "")
         t2 = time.perf_counter()
-        from .gl import backend
+        from flycompile.viz.gl import backend
 
         gl = backend()
     p = atomic_write_bytes(path, to_png(img))

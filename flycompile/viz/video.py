@@ -28,8 +28,8 @@ from typing import Literal, Optional, Sequence, Union
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from ..errors import FlycompileError
-from ..io import atomic_path
+from flycompile.errors import FlycompileError
+from flycompile.io import atomic_path
 
 
 class VideoSettings(BaseModel):
@@ -123,7 +123,7 @@ def write_video(path, model, t, q, *, activation=None, reference_q=None, referen
     ``activation`` (T, M) colours the muscles; ``reference_q`` (T, D) and/or ``reference_points`` (T, K, 3)
     are the reference, shown as ``settings.reference`` says.
     """
-    from .scene import LegRenderer
+    from flycompile.viz.scene import LegRenderer
 
     s = settings or VideoSettings(reference="ghost")
     ref_mode = s.reference or "ghost"

@@ -41,9 +41,9 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent.parent))  # run from a checkout without installing
 
 from flycompile.importers import import_osim, write_spec_yaml  # noqa: E402
-from flycompile.kinematics import body_transforms, path_length  # noqa: E402
-from flycompile.lower import lower  # noqa: E402
-from flycompile.spec import Spec  # noqa: E402
+from flycompile.model.kinematics import body_transforms, path_length  # noqa: E402
+from flycompile.model.lower import lower  # noqa: E402
+from flycompile.spec.language import Spec  # noqa: E402
 
 OSIM = HERE / "source" / "flymimic_best_combined.osim"
 MESH_SEARCH = [HERE / "meshes", Path("/work/shared/data/meshes/stl")]

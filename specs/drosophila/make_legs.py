@@ -70,9 +70,9 @@ from make_foreleg import _angle, _wrap, fmt, stl_vertices  # noqa: E402
 
 from flycompile.experiments.ik import solve_ik  # noqa: E402
 from flycompile.importers import import_osim, write_spec_yaml  # noqa: E402
-from flycompile.kinematics import body_transforms, path_length  # noqa: E402
-from flycompile.lower import lower  # noqa: E402
-from flycompile.spec import Spec  # noqa: E402
+from flycompile.model.kinematics import body_transforms, path_length  # noqa: E402
+from flycompile.model.lower import lower  # noqa: E402
+from flycompile.spec.language import Spec  # noqa: E402
 
 OSIM = HERE / "source" / "flymimic_best_combined.osim"
 NMF_JSON = HERE / "source" / "nmf_legs_LF_LM_LH.json"
@@ -675,7 +675,7 @@ def _muscles(leg: str, fore: Foreleg, model0, transfer: Transfer) -> tuple[list,
 
 
 def _pp(p: dict):
-    from flycompile.model import PathPoint
+    from flycompile.model.ir import PathPoint
 
     return PathPoint(name=p["name"], body=p["body"], pos=tuple(p["pos"]))
 

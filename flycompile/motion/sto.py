@@ -19,8 +19,8 @@ from typing import Mapping, Optional, Sequence
 
 import numpy as np
 
-from .errors import FlycompileError
-from .io import atomic_write_text
+from flycompile.errors import FlycompileError
+from flycompile.io import atomic_write_text
 
 
 def _num(x) -> str:

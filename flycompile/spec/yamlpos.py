@@ -11,7 +11,7 @@ from pathlib import Path
 
 import yaml
 
-from .errors import Location, Problem, SpecError
+from flycompile.errors import Location, Problem, SpecError
 
 Locs = dict[tuple, Location]
 

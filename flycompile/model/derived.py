@@ -37,7 +37,7 @@ def fitted_spec_text(*, base_spec, out_path, name: str, description: str, muscle
                      value_source: str | None = None, header: str = "", joints: list | None = None) -> str:
     """``muscles``: {name: {"values": (F_max, v_max, l_opt, l_ts), "path": [(name, body, pos), ...] or None}}.
 
-    ``joints``: restated joints (:func:`flycompile.passive.restated_joints`) when the fit ran with a passive
+    ``joints``: restated joints (:func:`flycompile.model.passive.restated_joints`) when the fit ran with a passive
     override: the fitted muscles belong to that mechanics, so the fitted spec carries it.
     """
     items = []

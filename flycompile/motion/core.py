@@ -48,8 +48,8 @@ from typing import Mapping, Optional, Sequence
 
 import numpy as np
 
-from .errors import FlycompileError, suggest
-from .io import atomic_write_bytes, atomic_write_text
+from flycompile.errors import FlycompileError, suggest
+from flycompile.io import atomic_write_bytes, atomic_write_text
 
 FORMAT = "flycompile-motion/1"
 SIDECAR_SUFFIX = ".motion.yaml"

@@ -52,7 +52,7 @@ Conventions and why:
   (a measure-zero set).
 
 Two implementations of the same step: where numba is available (a dependency; ``FLYCOMPILE_JIT=0``
-turns it off) :meth:`CoreActuation.step` runs the compiled loop of :mod:`flycompile.steploop` — MuJoCo's
+turns it off) :meth:`CoreActuation.step` runs the compiled loop of :mod:`flycompile.sim.steploop` — MuJoCo's
 C ``mj_step1``/``mj_step2`` and a scalar transcription of :class:`CoreForce` and of the activation
 solve, with no Python inside a block of steps; otherwise the numpy loop below.  They agree to
 round-off (tests/test_steploop.py).  Numpy path, measured (benchmarks/bench_actuation.py, foreleg, dt
@@ -68,8 +68,8 @@ from typing import Sequence
 
 import numpy as np
 
-from .errors import FlycompileError
-from .muscle import DEFAULT_CURVES, MillardCurves, MuscleParams, activation_step
+from flycompile.errors import FlycompileError
+from flycompile.muscle import DEFAULT_CURVES, MillardCurves, MuscleParams, activation_step
 
 __all__ = ["ACTUATION_MODES", "CoreActuation", "CoreForce", "CurveTable", "NativeActuation", "compile_for",
            "core_params", "make_actuation"]
@@ -84,7 +84,7 @@ _CHUNK_STEPS = 256  # physics steps of activation precomputed per activation_ste
 
 def core_params(model, names: Sequence[str] | None = None) -> MuscleParams:
     """:class:`~flycompile.muscle.MuscleParams` (arrays in muscle order) of the Model's (rigid-tendon) muscles."""
-    from .muscle.from_model import params_from_model
+    from flycompile.muscle.from_model import params_from_model
 
     return params_from_model(model, names, purpose="core actuation")
 
@@ -250,7 +250,7 @@ class CoreForce:
 
     def __init__(self, params: MuscleParams, shape, *, curves: MillardCurves = DEFAULT_CURVES,
                  table: CurveTable | None = None):
-        from .muscle import minimum_fiber_length
+        from flycompile.muscle import minimum_fiber_length
 
         self.shape = tuple(shape)
         p = params.broadcast()
@@ -321,8 +321,8 @@ def compile_for(model, actuation: str = "core", *, options=None):
     """Compile `model` to an ``MjModel`` for the given actuation mode (``CompileOptions.extra['actuation']``)."""
     import dataclasses
 
-    from .mujoco_util import compile_mjmodel
-    from .plugins import CompileOptions
+    from flycompile.plugins import CompileOptions
+    from flycompile.sim.mjmodel import compile_mjmodel
 
     _check_mode(actuation)
     options = options or CompileOptions()
@@ -441,7 +441,7 @@ class CoreActuation(_Actuation):
             if not ok:
                 raise FlycompileError(
                     f"core actuation needs a unit-gain <general> actuator per muscle; '{name}' is not one "
-                    "(compile with CompileOptions(extra={'actuation': 'core'}), e.g. flycompile.actuation.compile_for)")
+                    "(compile with CompileOptions(extra={'actuation': 'core'}), e.g. flycompile.sim.actuation.compile_for)")
             if m.actuator_ctrllimited[a] and m.actuator_ctrlrange[a, 0] > -10.0 * self.model.muscle(name).max_isometric_force:
                 raise FlycompileError(f"actuator '{name}': ctrlrange {m.actuator_ctrlrange[a].tolist()} clips the "
                                       "core's tension; leave ctrl unlimited")
@@ -551,10 +551,10 @@ class CoreActuation(_Actuation):
             self.activation[:] = a
             done += k_chunk
 
-    # -- the compiled loop (flycompile.steploop): same equations, no Python inside a block of steps
+    # -- the compiled loop (flycompile.sim.steploop): same equations, no Python inside a block of steps
 
     def _compiled_loop(self):
-        from . import steploop
+        from flycompile.sim import steploop
 
         if not steploop.available():
             return None
@@ -564,7 +564,7 @@ class CoreActuation(_Actuation):
         return self._jit
 
     def _step_compiled(self, run, datas, u, nstep: int) -> None:
-        from .steploop import addresses
+        from flycompile.sim.steploop import addresses
 
         (fn, act_ends), prm, table = run
         pr = self.params

@@ -3,8 +3,8 @@
 This module owns the *shape* of a spec as a user writes it (YAML) and the
 per-field checks that need no context (types, vector lengths, positive values,
 ranges).  Cross-references (bodies, DoFs), the tree structure and unit
-consistency are checked in :mod:`flycompile.validate`, and the numbers are
-converted to the internal unit system in :mod:`flycompile.lower`.
+consistency are checked in :mod:`flycompile.spec.validate`, and the numbers are
+converted to the internal unit system in :mod:`flycompile.model.lower`.
 
 Numbers that carry physiology or anatomy may be written plainly or as
 ``{value: 1.2, provenance: measured, source: "..."}`` so that every number can
@@ -276,7 +276,7 @@ MirrorPlane = Literal["xy", "yz", "xz"]
 class Include(StrictModel):
     """Another spec whose elements are added to this one (e.g. a leg on a shared thorax), renamed and mirrored.
 
-    Composition happens on loading (:mod:`flycompile.load`): the included spec is loaded and
+    Composition happens on loading (:mod:`flycompile.spec.load`): the included spec is loaded and
     validated on its own, then its bodies, joints, muscles and landmarks are added.  The
     ``attach`` body and its ancestors are *shared*: taken once, never renamed or mirrored, and
     every include that brings them must bring them identically.  Every other element is the

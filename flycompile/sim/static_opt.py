@@ -9,7 +9,7 @@ Owns the muscle-redundancy problem of the ``replay`` experiment.  For every fram
 
 * ``r`` are the moment arms (OpenSim sign, −∂L/∂q, from MuJoCo's ``ten_J``:
   :class:`flycompile.momentarm.MujocoMomentArms`), ``l``, ``v`` the muscle-tendon length and
-  lengthening speed (``v = −r·qd``), ``τ_ID`` and ``τ_passive`` from :mod:`flycompile.dynamics`.
+  lengthening speed (``v = −r·qd``), ``τ_ID`` and ``τ_passive`` from :mod:`flycompile.sim.dynamics`.
 * ``F`` is the reference Hill core (rigid-tendon Millard 2012, :func:`flycompile.muscle.force_coefficients`),
   affine in activation: ``F = a·A(l, v) + P(l, v)`` with ``A = F_max f_L f_V cos α`` and
   ``P = F_max (f_PE + β ṽ) cos α``.  ``passive_muscle_forces=False`` drops ``P``: that is
@@ -30,7 +30,7 @@ Owns the muscle-redundancy problem of the ``replay`` experiment.  For every fram
   every feasible frame's solution unchanged when W exceeds the constraint's multiplier, and
   minimises the torque deficit elsewhere; frames with slack above ``feasibility_tol`` are reported
   with their residual torque per DoF.
-* Solvers (:mod:`flycompile.frame_qp`): p = 2 is a convex QP, block diagonal over the frames (no
+* Solvers (:mod:`flycompile.sim.frame_qp`): p = 2 is a convex QP, block diagonal over the frames (no
   variable couples two frames), so the batch's solution is exactly the frames' own solutions.
   ``solver="daqp"`` (default) solves each frame's dense QP by the dual active-set solver DAQP
   (Arnström et al. 2022), warm-started from the previous frame; ``solver="piqp"`` solves the whole
@@ -49,23 +49,23 @@ from typing import Mapping, Optional, Union
 
 import numpy as np
 
-from .dynamics import MuscleGeometry
-from .errors import FlycompileError
-from .frame_qp import FrameQP, solve_frames
+from flycompile.errors import FlycompileError
+from flycompile.sim.dynamics import MuscleGeometry
+from flycompile.sim.frame_qp import FrameQP, solve_frames
 
 
 def muscle_params(model, names=None):
     """:class:`flycompile.muscle.MuscleParams` of the Model's muscles (arrays in muscle order)."""
-    from .muscle.from_model import params_from_model
+    from flycompile.muscle.from_model import params_from_model
 
     return params_from_model(model, names, purpose="static optimisation")
 
 
 def muscle_geometry(model, motion, *, mjmodel=None) -> MuscleGeometry:
     """Lengths, speeds (v = dL/dt = −Σ_j r_j qd_j) and moment arms along `motion` by
-    :class:`flycompile.momentarm.MujocoMomentArms` (the same numbers :func:`flycompile.dynamics.inverse_dynamics`
+    :class:`flycompile.momentarm.MujocoMomentArms` (the same numbers :func:`flycompile.sim.dynamics.inverse_dynamics`
     reads in its own pass; kept as an independent path for tests)."""
-    from .momentarm import MujocoMomentArms
+    from flycompile.sim.momentarm import MujocoMomentArms
 
     ma = MujocoMomentArms(model, mjmodel=mjmodel)
     L, R = ma.evaluate(motion.q)
@@ -121,7 +121,7 @@ def _reserve_vector(reserves, dof_names) -> Optional[np.ndarray]:
     out = np.zeros(len(dof_names))
     for k, v in dict(reserves).items():
         if k not in dof_names:
-            from .errors import suggest
+            from flycompile.errors import suggest
 
             raise FlycompileError("reserves: " + suggest(k, dof_names, "DoF"))
         if not float(v) > 0:
@@ -137,12 +137,12 @@ def static_optimization(model, motion, inv, geometry: Optional[MuscleGeometry] =
                         eps: float = 1e-9, max_iter: int = 500, params=None, solver: str = "daqp") -> StaticOptResult:
     """Solve static optimisation for every frame of `motion` (see the module docstring).
 
-    `inv` is the :class:`flycompile.dynamics.InverseDynamics` of `motion`; `geometry` its
+    `inv` is the :class:`flycompile.sim.dynamics.InverseDynamics` of `motion`; `geometry` its
     :class:`MuscleGeometry` (default: ``inv.geometry``).  ``reserves``: None, one optimal torque (µN·mm) for every DoF, or
     {DoF: optimal torque} (only those DoFs get one).  ``solver``: ``"daqp"`` or ``"piqp"``
-    (:data:`flycompile.frame_qp.SOLVERS`); both solve the same problem.
+    (:data:`flycompile.sim.frame_qp.SOLVERS`); both solve the same problem.
     """
-    from .muscle import force_coefficients
+    from flycompile.muscle import force_coefficients
 
     t0 = time.perf_counter()
     if not exponent >= 1.0:
@@ -234,7 +234,7 @@ def _solve_nlp(qp: FrameQP, p, sol, *, info):
     import scipy.sparse as sp
     from scipy.optimize import Bounds, LinearConstraint, minimize
 
-    from .frame_qp import batch_problem
+    from flycompile.sim.frame_qp import batch_problem
 
     N, D, M, K, E = qp.shape
     hess, lin, Aeq, beq, lb, ub = batch_problem(qp)
@@ -296,7 +296,7 @@ def opensim_static_optimization(osim_path, t, q, *, coordinates, outdir, exponen
                               "static optimisation") from None
     from pathlib import Path
 
-    from .sto import read_sto, write_sto
+    from flycompile.motion.sto import read_sto, write_sto
 
     outdir = Path(outdir).resolve()
     outdir.mkdir(parents=True, exist_ok=True)
@@ -359,7 +359,7 @@ def opensim_derivatives(motion):
     """
     from scipy.interpolate import make_interp_spline
 
-    from .motion import Motion
+    from flycompile.motion.core import Motion
 
     t = np.asarray(motion.t)
     n = motion.q.shape[1]

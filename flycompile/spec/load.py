@@ -15,7 +15,7 @@ keeps the position where it was written (possibly in another file):
   shared (identical in every include, never renamed or mirrored); the others
   are renamed by regular-expression rules and reflected through a plane of the
   attach body's frame (positions p' = M p, rotations M R M, inertia M I M, joint
-  axes −M a: the same conjugation as :mod:`flycompile.mirror`, so the same joint
+  axes −M a: the same conjugation as :mod:`flycompile.model.mirror`, so the same joint
   angles give the mirror-image pose about the attach body).  The file's own
   lists then override by name, as with ``extends``.
 """
@@ -32,9 +32,9 @@ from pathlib import Path
 import pydantic
 from pydantic import BaseModel
 
-from .errors import Location, Problem, SpecError, format_path, suggest
-from .spec import Include, Spec
-from .yamlpos import Locs, load_yaml, locate
+from flycompile.errors import Location, Problem, SpecError, format_path, suggest
+from flycompile.spec.language import Include, Spec
+from flycompile.spec.yamlpos import Locs, load_yaml, locate
 
 #: lists of named elements that `extends:` merges by name
 NAMED_LISTS = ("bodies", "joints", "muscles", "landmarks")
@@ -228,7 +228,7 @@ def _pydantic_problems(e: pydantic.ValidationError, data, locs: Locs, prefix: tu
 
 def _validate(data: dict, locs: Locs) -> Spec:
     """Pydantic and semantic validation of composed data; raises SpecError with every problem's position."""
-    from .validate import semantic_problems
+    from flycompile.spec.validate import semantic_problems
 
     try:
         spec = Spec.model_validate(data)

@@ -13,8 +13,8 @@ from __future__ import annotations
 
 from dataclasses import replace
 
-from .errors import FlycompileError
-from .model import GROUND, Model
+from flycompile.errors import FlycompileError
+from flycompile.model.ir import GROUND, Model
 
 
 def leg_roots(model: Model) -> list[str]:

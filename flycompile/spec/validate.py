@@ -1,15 +1,15 @@
 """Semantic checks of a spec that need context: references, uniqueness, the body tree, muscle paths, units.
 
-Returns ``(path, message)`` pairs; :func:`flycompile.load.load_spec` attaches file positions.
+Returns ``(path, message)`` pairs; :func:`flycompile.spec.load.load_spec` attaches file positions.
 """
 
 from __future__ import annotations
 
 from collections import Counter
 
-from .errors import suggest
-from .spec import Spec
-from .units import FORCE_SI, derived_force_si
+from flycompile.errors import suggest
+from flycompile.spec.language import Spec
+from flycompile.units import FORCE_SI, derived_force_si
 
 GROUND = "ground"
 

@@ -46,7 +46,7 @@ from typing import Optional
 
 import numpy as np
 
-from .errors import FlycompileError
+from flycompile.errors import FlycompileError
 
 
 @dataclass(frozen=True, eq=False)
@@ -122,7 +122,7 @@ def inverse_dynamics(model, motion, *, mjmodel=None, options=None, geometry: boo
     the muscles' lengths, speeds and moment arms (needs a tendon per muscle).  ``split_gravity``:
     also compute the gravity part of ``tau_id`` (one more ``mj_rne`` per frame); else NaN.
     """
-    from .mujoco_util import compile_mjmodel
+    from flycompile.sim.mjmodel import compile_mjmodel
 
     if tuple(motion.dof_names) != tuple(model.dof_names):
         raise FlycompileError(f"inverse dynamics: the motion's DoFs {list(motion.dof_names)} are not the model's "
@@ -135,7 +135,7 @@ def inverse_dynamics(model, motion, *, mjmodel=None, options=None, geometry: boo
 def _inverse_dynamics(model, motion, m, *, geometry: bool, split_gravity: bool) -> InverseDynamics:
     import mujoco
 
-    from .mujoco_util import dof_indices, qpos_indices
+    from flycompile.sim.mjmodel import dof_indices, qpos_indices
 
     d = mujoco.MjData(m)
     qa = np.array(qpos_indices(m, model.dof_names))

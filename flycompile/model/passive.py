@@ -24,7 +24,7 @@ import dataclasses
 import math
 from typing import Optional
 
-from .errors import FlycompileError
+from flycompile.errors import FlycompileError
 
 __all__ = ["override_passive", "restated_joints"]
 
@@ -55,7 +55,7 @@ def restated_joints(base_spec, values: dict, *, source: str) -> list[dict]:
     replaces their ``dofs`` lists, so every DoF is restated from the base spec's own (merged) data with only
     those properties changed, each as a Quantity with provenance ``derived`` and `source`.
     """
-    from .load import load_raw
+    from flycompile.spec.load import load_raw
 
     data, _ = load_raw(base_spec)
     joints = []

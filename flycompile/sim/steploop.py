@@ -1,7 +1,7 @@
 """The compiled physics-step loop of ``core`` actuation: MuJoCo's ``mj_step1``/``mj_step2`` and the Hill core in one JIT loop.
 
 Why this module exists: with ``core`` actuation every physics step is ``mj_step1`` → core tendon force
-from ``ten_length``/``ten_velocity`` → ``ctrl = −F`` → ``mj_step2`` (:mod:`flycompile.actuation`).  The
+from ``ten_length``/``ten_velocity`` → ``ctrl = −F`` → ``mj_step2`` (:mod:`flycompile.sim.actuation`).  The
 foreleg's MuJoCo step costs ~6 µs, but driving it from Python costs ~25 µs more per step (two binding
 calls and ~30 numpy calls on 15-element arrays, each ~0.5–1 µs of interpreter overhead).  At 10 kHz
 that overhead, not the physics, set the speed of forward replay, the fit and the RL environment.
@@ -13,13 +13,13 @@ muscle in scalar code in between, reading and writing MjData's own arrays throug
 No Python runs inside a block of steps; measured on the foreleg: ~6.5 µs per physics step, within
 ~0.3 µs of bare ``mj_step`` (``python benchmarks/bench_actuation.py``).
 
-The force is the same rigid-tendon Millard equation as :class:`flycompile.actuation.CoreForce`
+The force is the same rigid-tendon Millard equation as :class:`flycompile.sim.actuation.CoreForce`
 (Millard et al. 2013, Sec. 2.4; OpenSim 4.6 ``Millard2012EquilibriumMuscle`` with a rigid tendon),
-with the same tabulated curves (:class:`flycompile.actuation.CurveTable`: bucket lookup, Horner) in the
+with the same tabulated curves (:class:`flycompile.sim.actuation.CurveTable`: bucket lookup, Horner) in the
 same operation order, so it agrees with the numpy kernel to round-off (tests/test_steploop.py).
 
 Falls back cleanly: :func:`available` is False when numba is missing, the ``libmujoco`` shared library
-cannot be found, or ``FLYCOMPILE_JIT=0`` is set (then the numpy path in :mod:`flycompile.actuation` runs;
+cannot be found, or ``FLYCOMPILE_JIT=0`` is set (then the numpy path in :mod:`flycompile.sim.actuation` runs;
 it is also the reference the tests compare against).  A MuJoCo *error* (``mju_error``, not a warning)
 inside the compiled loop cannot be turned into a Python exception there; MuJoCo raises those only for
 programming errors (e.g. a corrupt model), not for unstable simulations, which show up as warnings and
@@ -37,7 +37,7 @@ import numpy as np
 
 __all__ = ["CoreKernelParams", "addresses", "available", "block_runner"]
 
-_FPE_SHIFT = -2.2  # must equal flycompile.actuation._FPE_SHIFT (checked in CoreKernelParams)
+_FPE_SHIFT = -2.2  # must equal flycompile.sim.actuation._FPE_SHIFT (checked in CoreKernelParams)
 _FV_SHIFT = -1.1
 
 
@@ -72,7 +72,7 @@ try:  # the kernels; module-level and free of embedded addresses so numba can ca
     from llvmlite import ir
     from numba import types
     from numba.extending import intrinsic
-except ImportError:  # numba missing: available() is False and flycompile.actuation runs its numpy loop
+except ImportError:  # numba missing: available() is False and flycompile.sim.actuation runs its numpy loop
     numba = None
 
 if numba is not None:
@@ -243,10 +243,10 @@ def available() -> bool:
 
 
 class CoreKernelParams:
-    """The per-muscle constants of :class:`flycompile.actuation.CoreForce` packed for the compiled loop, (P, n, 8)."""
+    """The per-muscle constants of :class:`flycompile.sim.actuation.CoreForce` packed for the compiled loop, (P, n, 8)."""
 
     def __init__(self, kernel):
-        from . import actuation as A
+        from flycompile.sim import actuation as A
 
         if (A._FPE_SHIFT, A._FV_SHIFT) != (_FPE_SHIFT, _FV_SHIFT):
             raise AssertionError("steploop's curve shifts differ from actuation's CurveTable layout")

@@ -5,9 +5,9 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from .io import atomic_write_text
-from .paths import SCHEMAS
-from .spec import Spec
+from flycompile.io import atomic_write_text
+from flycompile.paths import SCHEMAS
+from flycompile.spec.language import Spec
 
 
 def schemas() -> dict[str, str]:
@@ -17,7 +17,7 @@ def schemas() -> dict[str, str]:
     # bodies (and units) from those files, so only the composed spec must have them (checked by the loader).
     s["required"] = [k for k in s.get("required", []) if k not in ("bodies", "units")]
     s["anyOf"] = [{"required": ["bodies", "units"]}, {"required": ["extends"]}, {"required": ["include", "units"]}]
-    # In a file that `extends:` another, list entries are merged by name (flycompile.load): an entry may restate
+    # In a file that `extends:` another, list entries are merged by name (flycompile.spec.load): an entry may restate
     # only what it changes, so there each entry needs just its name; a standalone file needs whole entries.
     strict, partial = {}, {}
     for key in ("bodies", "joints", "muscles", "landmarks"):

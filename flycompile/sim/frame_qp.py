@@ -1,9 +1,9 @@
 """The static-optimisation QP of a batch of independent frames, and the solvers that take it.
 
-Owns the numerical problem shared by :func:`flycompile.static_opt.static_optimization` (one motion,
+Owns the numerical problem shared by :func:`flycompile.sim.static_opt.static_optimization` (one motion,
 T frames) and the fit's batched evaluation (:func:`flycompile.fit.problem.static_opt_batch`, P
 candidates × T frames).  For every frame k, with the constraint rows already scaled to each DoF's
-muscle capacity (see :mod:`flycompile.static_opt`)::
+muscle capacity (see :mod:`flycompile.sim.static_opt`)::
 
     minimise   Σ_m a_m² + Σ_r x_r² + W Σ_{j∈E} (s⁺_j + s⁻_j)
     subject to Σ_m G_jm a_m + Σ_r C_jr x_r + [j∈E](s⁺_j − s⁻_j) = b_j     for every DoF j
@@ -36,7 +36,7 @@ from typing import Optional
 
 import numpy as np
 
-from .errors import FlycompileError
+from flycompile.errors import FlycompileError
 
 SOLVERS = ("daqp", "piqp")
 
@@ -79,7 +79,7 @@ def solve_frames(qp: FrameQP, *, solver: str = "daqp", groups=None, eps: float =
     """Solve every frame of `qp` (see the module docstring).  ``groups`` (N,): the sequence each frame belongs to
     (warm starts stay within a sequence); default one sequence."""
     if solver not in SOLVERS:
-        from .errors import suggest
+        from flycompile.errors import suggest
 
         raise FlycompileError("static optimisation solver: " + suggest(solver, SOLVERS, "solver"))
     N = qp.G.shape[0]

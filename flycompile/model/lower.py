@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import model as M
-from .spec import Frame, Spec, value_of
-from .fixedorder import norm
-from .units import Converter
+from flycompile.fixedorder import norm
+from flycompile.model import ir as M
+from flycompile.spec.language import Frame, Spec, value_of
+from flycompile.units import Converter
 
 
 def _prov(p) -> M.Provenance | None:
@@ -105,7 +105,7 @@ def lower(spec: Spec, *, source: str = "") -> M.Model:
         bodies=tuple(bodies), joints=tuple(joints), muscles=tuple(muscles), landmarks=landmarks,
     )
     if spec.mirror is not None:
-        from .mirror import mirror_model
+        from flycompile.model.mirror import mirror_model
 
         model = mirror_model(model, plane=spec.mirror.plane, rename=spec.mirror.rename)
     return model

@@ -18,8 +18,8 @@ import math
 import os
 from pathlib import Path
 
-from .errors import FlycompileError
-from .io import atomic_write_text
+from flycompile.errors import FlycompileError
+from flycompile.io import atomic_write_text
 
 REPORT_NAME = "report.html"
 SKIP_DIRS = ("checkpoints", "tb", "__pycache__")  # training state and TensorBoard logs: not for a report

@@ -13,7 +13,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from . import model as Mdl
+from flycompile.model import ir as Mdl
 
 _FLIP = {"yz": 0, "xz": 1, "xy": 2}
 

@@ -13,7 +13,7 @@ from typing import Optional
 
 import numpy as np
 
-from .kinematics import euler_xyz_matrix
+from flycompile.model.kinematics import euler_xyz_matrix
 
 GROUND = "ground"
 Vec3 = tuple[float, float, float]

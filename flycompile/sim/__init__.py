@@ -1,0 +1,3 @@
+"""Simulation on MuJoCo: the compiled MjModel for a purpose (mjmodel), muscle actuation and its compiled step loop,
+inverse dynamics, static optimisation, moment arms, forward dynamics.  May import: plumbing, spec, model, muscle, motion.
+"""
