@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from flycompile import load_model
-from flycompile.experiments.replay import csv_text
 from flycompile.experiments.synergy import Synergy, nmf, read_activations, vaf
+from flycompile.results.tables import columns_text
 
 ROOT = Path(__file__).resolve().parents[1]
 FORELEG = ROOT / "specs" / "drosophila" / "foreleg.yaml"
@@ -32,7 +32,7 @@ def synthetic(model, k, T, seed):
 
 
 def write_acts(path, model, t, X):
-    path.write_text(csv_text(["time_s"] + list(model.muscle_names), [t] + list(X)))
+    path.write_text(columns_text(["time_s"] + list(model.muscle_names), [t] + list(X)))
     return path
 
 

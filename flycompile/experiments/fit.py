@@ -52,8 +52,10 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from flycompile.errors import FlycompileError
 from flycompile.experiments.base import Experiment, ExperimentConfig
-from flycompile.io import atomic_write_bytes, atomic_write_text
+from flycompile.io import atomic_write_text
 from flycompile.paths import ROOT
+from flycompile.results.figures import pyplot, save_png
+from flycompile.results.tables import write_csv
 
 MOTIONS = ROOT / "data" / "motions"
 PAPER_POPULATION = {"ThC": 120, "CTr": 40, "FTi": 300}
@@ -110,11 +112,6 @@ class FitConfig(ExperimentConfig):
     progress: bool = True
 
 
-def _r(x) -> str:
-    x = float(x)
-    return "nan" if math.isnan(x) else repr(0.0 if x == 0.0 else x)
-
-
 class Fit(Experiment):
     """NSGA-II muscle-parameter fit (see the module docstring)."""
 
@@ -162,10 +159,9 @@ class Fit(Experiment):
         fit_seconds = float(sum(r["seconds"] for r in results.values()))
         n_evals = int(sum(r["n_evals"] for r in results.values()))
         # failures and convergence
-        lines = ["group,generation,candidate,reason"] + [
-            f"{f['group']},{f['generation']},{f['candidate']},\"{f['reason']}\"" for f in failures_all]
-        atomic_write_text(outdir / "failures.csv", "\n".join(lines) + "\n")
-        atomic_write_text(outdir / "convergence.csv", _convergence_csv(results))
+        write_csv(outdir / "failures.csv", FAILURE_COLUMNS, ([f[c] for c in FAILURE_COLUMNS] for f in failures_all),
+                  quoted=("reason",))
+        write_csv(outdir / "convergence.csv", CONVERGENCE_COLUMNS, _convergence_rows(results))
         if config.plots:
             _convergence_plot(outdir / "convergence.png", results)
         # the fitted spec and its mirror
@@ -336,30 +332,24 @@ def _write_pareto(path: Path, ev, res) -> None:
     vnames = [f"{v.name}.{k}" for v in space.muscles for k in
               ("max_isometric_force_uN", "max_contraction_velocity", "optimal_fiber_length_mm", "tendon_slack_length_mm")]
     header = ["index", "compromise"] + list(res["objective_names"]) + list(space.names) + vnames
-    lines = [",".join(header)]
-    for j, i in enumerate(res["front"]):
-        row = [str(int(i)), "1" if int(i) == res["best"] else "0"] + [_r(x) for x in F[j]] + \
-              [_r(x) for x in X[j]] + [_r(x) for x in vals[j]]
-        lines.append(",".join(row))
-    atomic_write_text(path, "\n".join(lines) + "\n")
+    rows = ([int(i), 1 if int(i) == res["best"] else 0, *map(float, F[j]), *map(float, X[j]), *map(float, vals[j])]
+            for j, i in enumerate(res["front"]))
+    write_csv(path, header, rows)
 
 
-def _convergence_csv(results) -> str:
-    lines = ["group,generation,evaluations,objective,min"]
+FAILURE_COLUMNS = ("group", "generation", "candidate", "reason")
+CONVERGENCE_COLUMNS = ("group", "generation", "evaluations", "objective", "min")
+
+
+def _convergence_rows(results):
     for g, r in results.items():
         for row in r["history"]:
             for name, v in zip(r["objective_names"], row[2:]):
-                lines.append(f"{g},{int(row[0])},{int(row[1])},{name},{_r(v)}")
-    return "\n".join(lines) + "\n"
+                yield g, int(row[0]), int(row[1]), name, float(v)
 
 
 def _convergence_plot(path: Path, results) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from flycompile.experiments.replay import _png
+    plt = pyplot()
 
     fig, axes = plt.subplots(1, len(results), figsize=(4.2 * len(results), 3.4), squeeze=False)
     for ax, (g, r) in zip(axes[0], results.items()):
@@ -372,7 +362,7 @@ def _convergence_plot(path: Path, results) -> None:
         ax.tick_params(labelsize=7)
         ax.legend(fontsize=5)
     fig.tight_layout()
-    atomic_write_bytes(path, _png(fig))
+    save_png(fig, path)
 
 
 def _write_specs(model, config, results, outdir: Path, seeds):

@@ -27,7 +27,6 @@ remaining budget is ``total_steps - num_timesteps``; eval rows past the checkpoi
 
 from __future__ import annotations
 
-import csv
 import io
 import math
 import os
@@ -40,7 +39,8 @@ from pydantic import Field
 
 from flycompile.errors import FlycompileError
 from flycompile.experiments.base import Experiment, ExperimentConfig
-from flycompile.io import atomic_write_text
+from flycompile.results import tables
+from flycompile.results.figures import pyplot, save_png
 from flycompile.viz.video import VIDEO_DESCRIPTION, VideoSetting
 
 EVAL_COLUMNS = ("step", "eval_reward", "eval_d_xpos", "eval_d_qpos", "eval_d_qvel", "train_reward", "train_episodes",
@@ -171,22 +171,14 @@ def eval_start_frames(n_frames: int, n: int) -> np.ndarray:
     return np.unique(np.linspace(0, max((n_frames - 2) // 2, 0), n).round().astype(int))
 
 
-def _fmt(x) -> str:
-    return repr(float(x)) if isinstance(x, (float, np.floating)) else str(x)
-
-
 def write_csv(path: Path, header, rows) -> None:
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(header)
-    for r in rows:
-        w.writerow([_fmt(x) for x in r])
-    atomic_write_text(path, buf.getvalue())
+    """A table of this experiment (``eval.csv``, roll-outs; also the study's) by :func:`flycompile.results.tables.write_csv`."""
+    tables.write_csv(path, header, rows)
 
 
 def read_csv(path: Path) -> list[dict]:
-    with open(path, newline="") as f:
-        return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(f)]
+    """The rows of a numeric table written by :func:`write_csv`, as {column: float}."""
+    return tables.read_csv(path).records()
 
 
 # ----------------------------------------------------------------------------- callbacks
@@ -409,10 +401,7 @@ def write_rollout(tr: dict, outdir: Path, prefix: str = "rollout") -> list[Path]
 
 
 def plot_rollout(tr: dict, outdir: Path, prefix: str, title: str = "") -> list[Path]:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     dofs, mus = tr["dof_names"], tr["muscle_names"]
     fig, axs = plt.subplots(len(dofs), 1, figsize=(7, 1.4 * len(dofs)), sharex=True)
@@ -426,8 +415,7 @@ def plot_rollout(tr: dict, outdir: Path, prefix: str, title: str = "") -> list[P
     fig.suptitle(title or "joint angles: policy vs reference", fontsize=9)
     fig.tight_layout()
     p1 = outdir / f"{prefix}_joints.png"
-    fig.savefig(p1, dpi=110, metadata={"Software": None})
-    plt.close(fig)
+    save_png(fig, p1, dpi=110)
     fig, ax = plt.subplots(figsize=(7, 4))
     im = ax.imshow(tr["activation"].T, aspect="auto", origin="lower", vmin=0, vmax=1, cmap="viridis",
                    extent=[tr["t"][0], tr["t"][-1], -0.5, len(mus) - 0.5])
@@ -436,8 +424,7 @@ def plot_rollout(tr: dict, outdir: Path, prefix: str, title: str = "") -> list[P
     fig.colorbar(im, ax=ax, label="activation")
     fig.tight_layout()
     p2 = outdir / f"{prefix}_activation.png"
-    fig.savefig(p2, dpi=110, metadata={"Software": None})
-    plt.close(fig)
+    save_png(fig, p2, dpi=110)
     return [p1, p2]
 
 

@@ -37,7 +37,6 @@ sign over the whole swept range in every protocol run.
 
 from __future__ import annotations
 
-import io
 import math
 import re
 import time
@@ -50,7 +49,9 @@ from pydantic import Field, field_validator
 
 from flycompile.errors import FlycompileError
 from flycompile.experiments.base import Experiment, ExperimentConfig
-from flycompile.io import atomic_write_bytes, atomic_write_text
+from flycompile.io import atomic_write_text
+from flycompile.results.figures import pyplot, save_png
+from flycompile.results.tables import format_float, write_csv
 
 # ../shared/data/README.md, "Muscle groups (Miller numbering; roles from Soler et al. 2004, Azevedo et al. 2024)",
 # verbatim; the names are those of flymimic_best_combined.osim (Özdil, Ning et al. 2025) and the bundled foreleg.
@@ -130,11 +131,8 @@ class MomentArmsConfig(ExperimentConfig):
 
 
 def _f(x) -> str:
-    """A float for CSV: repr (shortest round-trip form, so same Model → same bytes); NaN → empty."""
-    x = float(x)
-    if math.isnan(x):
-        return ""
-    return repr(0.0 if x == 0.0 else x)
+    """A float for a CSV cell (:func:`flycompile.results.tables.format_float`); NaN (not computed: no OpenSim) → empty."""
+    return format_float(x, nan="")
 
 
 def _sign_label(r: np.ndarray) -> str:
@@ -322,13 +320,10 @@ def run_momentarms(model, config: MomentArmsConfig, outdir: Path) -> dict:
     span = span_matrix(model)
 
     # ---- long CSV
-    lines = ["protocol,dof,angle,muscle,moment_arm_mujoco,moment_arm_opensim"]
-    for p, j, sl in meta:
-        for k in range(sl.start, sl.stop):
-            a = _f(Q[k, j])
-            for i in range(n_m):
-                lines.append(f"{p},{dofs[j]},{a},{muscles[i]},{_f(R_mj[k, i, j])},{_f(R_os[k, i, j])}")
-    atomic_write_text(outdir / "moment_arms.csv", "\n".join(lines) + "\n")
+    rows = ((p, dofs[j], float(Q[k, j]), muscles[i], float(R_mj[k, i, j]), float(R_os[k, i, j]))
+            for p, j, sl in meta for k in range(sl.start, sl.stop) for i in range(n_m))
+    write_csv(outdir / "moment_arms.csv",
+              ("protocol", "dof", "angle", "muscle", "moment_arm_mujoco", "moment_arm_opensim"), rows, nan="")
 
     # ---- per protocol × DoF × spanning muscle
     declared = {(mu, d): s for mu, d, s in declared_actions(model)}
@@ -477,7 +472,7 @@ def _intervals(iv) -> str:
 def _write_summary_csv(path: Path, stats: list[dict]) -> None:
     cols = ["protocol", "dof", "muscle", "group", "min", "max", "mean", "sign", "sign_changes", "zero_crossings",
             "sign_opensim", "max_abs_diff_opensim", "declared", "matches_declared", "frac_declared", "opposite_on"]
-    lines = [",".join(cols)]
+    rows = []
     for st in stats:
         vals = []
         for c in cols:
@@ -486,11 +481,9 @@ def _write_summary_csv(path: Path, stats: list[dict]) -> None:
                 v = " ".join(_f(z) for z in v)
             elif c == "opposite_on":
                 v = _intervals(v)
-            elif isinstance(v, float):
-                v = _f(v)
-            vals.append(str(v))
-        lines.append(",".join(vals))
-    atomic_write_text(path, "\n".join(lines) + "\n")
+            vals.append(v)
+        rows.append(vals)
+    write_csv(path, cols, rows, nan="")
 
 
 def _write_sign_table_csv(path: Path, table: list[dict], protocols, use_os: bool) -> None:
@@ -502,7 +495,7 @@ def _write_sign_table_csv(path: Path, table: list[dict], protocols, use_os: bool
         if use_os:
             cols.append(f"opensim_agrees_{p}")
     cols.append("verdict")
-    lines = [",".join(cols)]
+    rows = []
     for t in table:
         vals = []
         for c in cols:
@@ -511,14 +504,9 @@ def _write_sign_table_csv(path: Path, table: list[dict], protocols, use_os: bool
                 v = _intervals(v)
             elif c.startswith("zero_crossings_"):
                 v = " ".join(_f(z) for z in v)
-            elif isinstance(v, float):
-                v = _f(v)
-            v = str(v)
-            if "," in v or '"' in v:
-                v = '"' + v.replace('"', '""') + '"'
             vals.append(v)
-        lines.append(",".join(vals))
-    atomic_write_text(path, "\n".join(lines) + "\n")
+        rows.append(vals)
+    write_csv(path, cols, rows, nan="")
 
 
 def _um(x: float) -> str:
@@ -599,10 +587,7 @@ _GROUP_CMAPS = ("Blues", "Oranges", "Greens", "Purples", "Reds", "Greys")
 
 def plot_sweeps(model, Q, meta, R_mj, R_os, span, protocol: str, path: Path) -> Path:
     """One panel per DoF: moment arm (µm) vs angle (°) of every spanning muscle; MuJoCo solid, OpenSim dashed."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     dofs, muscles = model.dof_names, model.muscle_names
     groups = []
@@ -648,8 +633,4 @@ def plot_sweeps(model, Q, meta, R_mj, R_os, span, protocol: str, path: Path) -> 
     fig.suptitle(f"{model.name}: moment arms (−∂L/∂q), {PROTOCOL_TEXT[protocol]}; {eng}; dotted: default angle",
                  fontsize=10)
     fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110, metadata={"Software": None})
-    plt.close(fig)
-    atomic_write_bytes(path, buf.getvalue())
-    return path
+    return save_png(fig, path, dpi=110)

@@ -30,7 +30,10 @@ Files (``outdir``): ``activations.csv``/``.sto`` (SO), ``forces.csv``/``.sto`` (
 (OpenSim motion files, radians), ``forward_activations.csv`` (activation state during FD),
 ``summary.json`` (Experiment base: SO status, infeasible frames, reserve use, per-DoF RMSE/range and
 R², instability, timings), plots ``angles.png`` (per-DoF reference vs simulated), ``activation_heatmap.png``
-and ``muscle_traces.png``.  CSV floats are written with ``repr``; plots carry no time stamp.  With the
+and ``muscle_traces.png``.  Tables and plots are written by the results layer (:mod:`flycompile.results.tables`:
+shortest round-trip floats; :mod:`flycompile.results.figures`: no time stamp); the file names an analysis reads
+back (``activations.csv``, and ``summary.json``'s ``static_optimization.infeasible_frame_indices``) are
+defined, and read, by :mod:`flycompile.results.replay_files`.  With the
 ``video`` setting, ``replay.mp4``: the simulated leg, muscles coloured by their FD activation, with the
 reference as a ghost (:mod:`flycompile.viz.video`; without forward dynamics, the reference with the SO
 activations).
@@ -38,7 +41,6 @@ activations).
 
 from __future__ import annotations
 
-import io
 import math
 import time
 from dataclasses import dataclass, field
@@ -50,7 +52,9 @@ from pydantic import Field
 
 from flycompile.errors import FlycompileError
 from flycompile.experiments.base import Experiment, ExperimentConfig
-from flycompile.io import atomic_write_bytes, atomic_write_text
+from flycompile.results import replay_files
+from flycompile.results.figures import pyplot, save_png
+from flycompile.results.tables import write_columns
 from flycompile.viz.video import VIDEO_DESCRIPTION, VideoSetting
 
 # ----------------------------------------------------------------------------- configuration
@@ -276,22 +280,6 @@ def replay(model, motion, *, mjmodel=None, exponent: float = 2.0, passive_muscle
 # ----------------------------------------------------------------------------- files
 
 
-def _r(x) -> str:
-    x = float(x)
-    if math.isnan(x):
-        return "nan"
-    return repr(0.0 if x == 0.0 else x)
-
-
-def csv_text(header, columns) -> str:
-    cols = [np.asarray(c, dtype=float).ravel() for c in columns]
-    n = len(cols[0]) if cols else 0
-    lines = [",".join(header)]
-    for i in range(n):
-        lines.append(",".join(_r(c[i]) for c in cols))
-    return "\n".join(lines) + "\n"
-
-
 def write_outputs(outdir: Path, model, out: ReplayOutput, *, plots: bool = True) -> dict:
     """Write the results folder (see the module docstring); returns the summary numbers."""
     from flycompile.motion.sto import write_sto
@@ -299,8 +287,8 @@ def write_outputs(outdir: Path, model, out: ReplayOutput, *, plots: bool = True)
     mo, inv, so, fwd = out.motion, out.inverse, out.so, out.forward
     t = np.asarray(mo.t)
     muscles, dofs = list(so.muscle_names), list(so.dof_names)
-    atomic_write_text(outdir / "activations.csv", csv_text(["time_s"] + muscles, [t] + list(so.activations.T)))
-    atomic_write_text(outdir / "forces.csv", csv_text(["time_s"] + muscles, [t] + list(so.forces.T)))
+    write_columns(outdir / replay_files.ACTIVATIONS, [replay_files.TIME_COLUMN] + muscles, [t] + list(so.activations.T))
+    write_columns(outdir / replay_files.FORCES, [replay_files.TIME_COLUMN] + muscles, [t] + list(so.forces.T))
     write_sto(outdir / "activations.sto", t, labels=muscles, data=so.activations, name="flycompile_SO_activation")
     write_sto(outdir / "forces.sto", t, labels=muscles, data=so.forces, name="flycompile_SO_force",
               header={"units": "uN"})
@@ -309,7 +297,7 @@ def write_outputs(outdir: Path, model, out: ReplayOutput, *, plots: bool = True)
                      ("reserve", so.reserve_torque), ("residual", so.residual_torque)):
         tq_h += [f"{tag}_{d}" for d in dofs]
         tq_c += list(arr.T)
-    atomic_write_text(outdir / "torques.csv", csv_text(tq_h, tq_c))
+    write_columns(outdir / replay_files.TORQUES, tq_h, tq_c)
     write_sto(outdir / "angles_reference.sto", t, labels=dofs, data=mo.q, name="flycompile_reference")
     summary: dict = {
         "motion": {"source": str(mo.source), "frames": int(len(t)), "duration_s": float(t[-1] - t[0]),
@@ -334,10 +322,10 @@ def write_outputs(outdir: Path, model, out: ReplayOutput, *, plots: bool = True)
         sim[:K] = fwd.q
         h = ["time_s"] + [f"ref_{d}" for d in dofs] + [f"sim_{d}" for d in dofs]
         # only frames that were simulated before any instability are written
-        atomic_write_text(outdir / "angles.csv", csv_text(h, [t[:K]] + list(mo.q[:K].T) + list(fwd.q.T)))
+        write_columns(outdir / replay_files.ANGLES, h, [t[:K]] + list(mo.q[:K].T) + list(fwd.q.T))
         write_sto(outdir / "angles_simulated.sto", fwd.t, labels=dofs, data=fwd.q, name="flycompile_forward")
-        atomic_write_text(outdir / "forward_activations.csv",
-                          csv_text(["time_s"] + muscles, [fwd.t] + list(fwd.activation.T)))
+        write_columns(outdir / replay_files.FORWARD_ACTIVATIONS, [replay_files.TIME_COLUMN] + muscles,
+                      [fwd.t] + list(fwd.activation.T))
         summary["forward_dynamics"] = {
             "timestep_s": None, "physics_steps": fwd.steps, "seconds": fwd.seconds,
             "steps_per_second": fwd.steps_per_second, "simulated_frames": K,
@@ -352,20 +340,8 @@ def write_outputs(outdir: Path, model, out: ReplayOutput, *, plots: bool = True)
     return summary
 
 
-def _png(fig) -> bytes:
-    import matplotlib.pyplot as plt
-
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=100, metadata={"Software": None})
-    plt.close(fig)
-    return buf.getvalue()
-
-
 def _plots(outdir: Path, model, out: ReplayOutput) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     mo, so, fwd = out.motion, out.so, out.forward
     t = np.asarray(mo.t)
@@ -393,7 +369,7 @@ def _plots(outdir: Path, model, out: ReplayOutput) -> None:
     axes[0, 0].legend(fontsize=7, loc="upper left")
     axes[-1, 0].set_xlabel("time (s)   [grey: infeasible SO frames]")
     fig.tight_layout()
-    atomic_write_bytes(outdir / "angles.png", _png(fig))
+    save_png(fig, outdir / "angles.png")
     # activation heatmap (muscles x time)
     fig, ax = plt.subplots(figsize=(9, 0.28 * len(muscles) + 1.5))
     im = ax.imshow(so.activations.T, aspect="auto", origin="upper", cmap="viridis", vmin=0, vmax=1,
@@ -403,7 +379,7 @@ def _plots(outdir: Path, model, out: ReplayOutput) -> None:
     ax.set_xlabel("time (s)")
     fig.colorbar(im, ax=ax, label="activation (SO)")
     fig.tight_layout()
-    atomic_write_bytes(outdir / "activation_heatmap.png", _png(fig))
+    save_png(fig, outdir / "activation_heatmap.png")
     # per-muscle traces: SO activation (excitation), FD activation state, SO force
     n = len(muscles)
     ncol = 3
@@ -425,7 +401,7 @@ def _plots(outdir: Path, model, out: ReplayOutput) -> None:
     axes[0, 0].legend(fontsize=6, loc="upper right")
     fig.suptitle("activation (left axis) and SO force in µN (grey, right axis)", fontsize=8)
     fig.tight_layout()
-    atomic_write_bytes(outdir / "muscle_traces.png", _png(fig))
+    save_png(fig, outdir / "muscle_traces.png")
 
 
 # ----------------------------------------------------------------------------- the experiment

@@ -1,9 +1,10 @@
 """The `synergy` experiment: muscle synergies by non-negative matrix factorisation of replay activations (Fig. 4).
 
 Owns the synergy protocol and its files.  Input: the muscles × time activation matrices of one or
-more behaviours (each from one source or a list of sources concatenated in time) — ``replay`` results folders (their ``activations.csv``; with ``exclude_infeasible``
-the frames static optimisation reported infeasible, listed in the folder's ``summary.json``, are
-left out) or CSV files with a ``time_s`` column and one column per muscle.
+more behaviours (each from one source or a list of sources concatenated in time) — ``replay`` results folders,
+read by :func:`flycompile.results.replay_files.read_replay` (their static-optimisation activations; with
+``exclude_infeasible`` the frames static optimisation reported infeasible are left out) or CSV files with a
+``time_s`` column and one column per muscle.
 
 Method (Tresch et al. 1999; Torres-Oviedo, Macpherson & Ting 2006): for k = 1..``k_max`` the
 matrix X (muscles × time, non-negative) is factorised X ≈ W·H with W ≥ 0 (muscles × k, the synergy
@@ -28,8 +29,6 @@ and at k = 3), ``timecourses_<analysis>.csv`` (time × synergy, same k), ``vaf.p
 
 from __future__ import annotations
 
-import io
-import json
 import re
 from pathlib import Path
 from typing import Literal, Union
@@ -39,7 +38,8 @@ from pydantic import Field
 
 from flycompile.errors import FlycompileError
 from flycompile.experiments.base import Experiment, ExperimentConfig
-from flycompile.io import atomic_write_bytes, atomic_write_text
+from flycompile.results.figures import pyplot, save_png
+from flycompile.results.tables import write_columns, write_csv
 
 PAPER_CLAIMS = {"source": "Özdil, Ning et al. 2025 (FlyMimic), Fig. 4",
                 "claim": "three synergies explain > 90 % of the variance and the first > 80 % (walking and grooming)",
@@ -64,42 +64,30 @@ class SynergyConfig(ExperimentConfig):
 
 
 def read_activations(path, *, exclude_infeasible: bool = True) -> tuple[np.ndarray, list[str], np.ndarray, dict]:
-    """(time (T,), muscles, activations (T, M), notes) from a replay folder or an activations CSV."""
-    import csv
+    """(time (T,), muscles, activations (T, M), notes) from a replay results folder
+    (:func:`flycompile.results.replay_files.read_replay`) or an activations CSV."""
+    from flycompile.results.replay_files import read_activation_table, read_replay
 
     p = Path(path)
     notes: dict = {"source": str(p)}
-    drop: set[int] = set()
     if p.is_dir():
-        summ = p / "summary.json"
+        run = read_replay(p)
+        t, muscles, data = run.time_s, run.muscle_names, run.activations
+        keep = run.so_feasible if exclude_infeasible else np.ones(run.n_frames, dtype=bool)
         p = p / "activations.csv"
-        if exclude_infeasible and summ.is_file():
-            s = json.loads(summ.read_text())
-            so = (s.get("results") or s).get("static_optimization") or {}
-            drop = set(int(k) for k in so.get("infeasible_frame_indices") or [])
-    if not p.is_file():
-        raise FlycompileError(f"synergy: no activations file {p} (give a replay results folder or a CSV)")
-    with open(p, newline="") as f:
-        rows = list(csv.reader(f))
-    if not rows or rows[0][0] != "time_s":
-        raise FlycompileError(f"{p}: the first column must be 'time_s' (then one column per muscle)")
-    muscles = rows[0][1:]
-    try:
-        data = np.array([[float(x) for x in r] for r in rows[1:] if r], dtype=float)
-    except ValueError as e:
-        raise FlycompileError(f"{p}: non-numeric value ({e})") from None
-    if data.ndim != 2 or data.shape[1] != len(muscles) + 1 or len(data) == 0:
-        raise FlycompileError(f"{p}: expected rows of {len(muscles) + 1} numbers")
-    keep = np.array([k not in drop for k in range(len(data))])
-    notes["frames"] = int(len(data))
+    else:
+        if not p.is_file():
+            raise FlycompileError(f"synergy: no activations file {p} (give a replay results folder or a CSV)")
+        t, muscles, data = read_activation_table(p)
+        keep = np.ones(len(t), dtype=bool)
+    notes["frames"] = len(t)
     notes["frames_excluded_infeasible"] = int((~keep).sum())
-    data = data[keep]
-    act = data[:, 1:]
+    t, act = t[keep], data[keep]
     if np.any(~np.isfinite(act)):
         raise FlycompileError(f"{p}: NaN/Inf activations")
     if np.any(act < -1e-12):
         raise FlycompileError(f"{p}: negative activations (min {act.min()!r}); NMF needs non-negative data")
-    return data[:, 0], muscles, np.maximum(act, 0.0), notes
+    return t, list(muscles), np.maximum(act, 0.0), notes
 
 
 def _concat(parts):
@@ -165,22 +153,8 @@ def analyse(X, *, k_max: int, threshold: float, seed: int, restarts: int, max_it
 # ----------------------------------------------------------------------------- files
 
 
-def _r(x) -> str:
-    x = float(x)
-    return repr(0.0 if x == 0.0 else x)
-
-
 def _slug(s: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.-]+", "_", s).strip("_") or "behaviour"
-
-
-def _png(fig) -> bytes:
-    import matplotlib.pyplot as plt
-
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=100, metadata={"Software": None})
-    plt.close(fig)
-    return buf.getvalue()
 
 
 class Synergy(Experiment):
@@ -217,7 +191,7 @@ class Synergy(Experiment):
         scale_note = {"none": "none", "max": "each muscle divided by its maximum",
                       "std": "each muscle divided by its standard deviation"}[config.normalize]
         results = {}
-        vaf_rows = ["analysis,k,vaf"]
+        vaf_rows = []
         for label, (t, act) in analyses.items():
             X = act.T.copy()  # muscles × time
             if config.normalize != "none":
@@ -227,17 +201,15 @@ class Synergy(Experiment):
             res = analyse(X, k_max=config.k_max, threshold=config.vaf_threshold, seed=seed, restarts=config.restarts,
                           max_iter=config.max_iter, tol=config.tol)
             for k, v in res["vaf"].items():
-                vaf_rows.append(f"{label},{k},{_r(v)}")
+                vaf_rows.append((label, k, float(v)))
             slug = _slug(label)
             ks_out = sorted({k for k in (res["k_needed"], 3) if k is not None and k in res["fits"]})
             for k in ks_out:
                 W, H, _ = res["fits"][k]
-                lines = ["muscle," + ",".join(f"synergy_{i + 1}" for i in range(k))]
-                lines += [f"{m}," + ",".join(_r(x) for x in W[j]) for j, m in enumerate(muscles_ref)]
-                atomic_write_text(outdir / f"weights_{slug}_k{k}.csv", "\n".join(lines) + "\n")
-                lines = ["time_s," + ",".join(f"synergy_{i + 1}" for i in range(k))]
-                lines += [_r(t[i]) + "," + ",".join(_r(x) for x in H[:, i]) for i in range(len(t))]
-                atomic_write_text(outdir / f"timecourses_{slug}_k{k}.csv", "\n".join(lines) + "\n")
+                names = [f"synergy_{i + 1}" for i in range(k)]
+                write_csv(outdir / f"weights_{slug}_k{k}.csv", ["muscle"] + names,
+                          ([m, *W[j].tolist()] for j, m in enumerate(muscles_ref)))
+                write_columns(outdir / f"timecourses_{slug}_k{k}.csv", ["time_s"] + names, [t, *H])
             v = res["vaf"]
             results[label] = {
                 "frames": int(X.shape[1]), "vaf": {str(k): float(x) for k, x in v.items()},
@@ -248,7 +220,7 @@ class Synergy(Experiment):
             }
             if config.plots:
                 self._plot_factors(outdir, slug, label, muscles_ref, t, res, ks_out)
-        atomic_write_text(outdir / "vaf.csv", "\n".join(vaf_rows) + "\n")
+        write_csv(outdir / "vaf.csv", ["analysis", "k", "vaf"], vaf_rows)
         if config.plots:
             self._plot_vaf(outdir, results, config.vaf_threshold)
         return {"inputs": {k: v[2] for k, v in data.items()}, "muscles": list(muscles_ref), "normalize": scale_note,
@@ -256,11 +228,7 @@ class Synergy(Experiment):
 
     @staticmethod
     def _plot_vaf(outdir, results, threshold):
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
+        plt = pyplot()
         fig, ax = plt.subplots(figsize=(5.5, 3.8))
         for label, r in results.items():
             ks = [int(k) for k in r["vaf"]]
@@ -273,15 +241,11 @@ class Synergy(Experiment):
         ax.legend(fontsize=8)
         ax.set_title("VAF; paper: 3 synergies > 90 %, first > 80 %", fontsize=8)
         fig.tight_layout()
-        atomic_write_bytes(outdir / "vaf.png", _png(fig))
+        save_png(fig, outdir / "vaf.png")
 
     @staticmethod
     def _plot_factors(outdir, slug, label, muscles, t, res, ks_out):
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
+        plt = pyplot()
         k = res["k_needed"] if res["k_needed"] in ks_out else ks_out[-1]
         W, H, v = res["fits"][k]
         fig, ax = plt.subplots(figsize=(max(5.0, 3.2 + 0.7 * k), 0.28 * len(muscles) + 1.4))
@@ -293,7 +257,7 @@ class Synergy(Experiment):
         ax.set_title(f"{label}: weights, k = {k} (VAF {100 * v:.1f} %)", fontsize=8)
         fig.colorbar(im, ax=ax)
         fig.tight_layout()
-        atomic_write_bytes(outdir / f"weights_{slug}.png", _png(fig))
+        save_png(fig, outdir / f"weights_{slug}.png")
         fig, axes = plt.subplots(k, 1, figsize=(8, 1.1 * k + 0.8), sharex=True, squeeze=False)
         for i in range(k):
             axes[i, 0].plot(t, H[i], lw=0.8)
@@ -302,4 +266,4 @@ class Synergy(Experiment):
         axes[-1, 0].set_xlabel("time (s)")
         fig.suptitle(f"{label}: synergy time courses", fontsize=8)
         fig.tight_layout()
-        atomic_write_bytes(outdir / f"timecourses_{slug}.png", _png(fig))
+        save_png(fig, outdir / f"timecourses_{slug}.png")

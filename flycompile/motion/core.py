@@ -31,7 +31,7 @@ Owns how recorded joint angles become a reference motion for a Model:
 * **Writing** (:func:`save_motion`, atomic): ``.npz`` (keys ``format, t, q, qd, qdd, mask,
   dof_names, provenance``; the zip is written with fixed time stamps so that equal motions
   give byte-identical files) or ``.csv`` (``time_s, q_<dof>…, qd_<dof>…, qdd_<dof>…, valid``,
-  floats as ``repr``) plus its ``.motion.yaml`` sidecar, so either reloads with
+  floats as :func:`flycompile.io.format_float` writes them) plus its ``.motion.yaml`` sidecar, so either reloads with
   :func:`load_motion`.
 """
 
@@ -49,7 +49,7 @@ from typing import Mapping, Optional, Sequence
 import numpy as np
 
 from flycompile.errors import FlycompileError, suggest
-from flycompile.io import atomic_write_bytes, atomic_write_text
+from flycompile.io import atomic_write_bytes, atomic_write_text, csv_text
 
 FORMAT = "flycompile-motion/1"
 SIDECAR_SUFFIX = ".motion.yaml"
@@ -675,11 +675,6 @@ def _npz_bytes(arrays: dict) -> bytes:
     return buf.getvalue()
 
 
-def _r(x: float) -> str:
-    x = float(x)
-    return repr(0.0 if x == 0.0 else x)
-
-
 def save_motion(motion: Motion, path: str | Path) -> Path:
     """Write a Motion atomically as .npz or .csv (+ ``<stem>.motion.yaml`` sidecar); returns the path."""
     path = Path(path)
@@ -700,11 +695,9 @@ def save_motion(motion: Motion, path: str | Path) -> Path:
     names = motion.dof_names
     header = (["time_s"] + [f"q_{d}" for d in names] + [f"qd_{d}" for d in names]
               + [f"qdd_{d}" for d in names] + ["valid"])
-    lines = [",".join(header)]
-    for i in range(motion.n_frames):
-        vals = [_r(motion.t[i])] + [_r(x) for x in motion.q[i]] + [_r(x) for x in motion.qd[i]] \
-            + [_r(x) for x in motion.qdd[i]] + ["1" if motion.mask[i] else "0"]
-        lines.append(",".join(vals))
+    rows = ([t, *q, *qd, *qdd, 1 if ok else 0] for t, q, qd, qdd, ok in zip(
+        motion.t.tolist(), motion.q.tolist(), motion.qd.tolist(), motion.qdd.tolist(), motion.mask.tolist()))
+    text = csv_text(header, rows)
     import yaml
 
     side = {
@@ -717,4 +710,4 @@ def save_motion(motion: Motion, path: str | Path) -> Path:
         "provenance": {"source": motion.source, "notes": prov_json},
     }
     atomic_write_text(sidecar_path(path), yaml.safe_dump(side, sort_keys=False, width=120))
-    return atomic_write_text(path, "\n".join(lines) + "\n")
+    return atomic_write_text(path, text)
