@@ -283,3 +283,23 @@ def test_ik_errors_name_the_problem(tmp_path, tiny):
         solve_ik(tiny, dict(keypoints=kp, leg="LF", origin="knee"))
     with pytest.raises(FlycompileError, match="unknown setting 'smoothnes'"):
         InverseKinematics().config({"keypoints": kp, "smoothnes": 1})
+
+
+def test_angles_csv_writes_nan_and_inf_distinctly(tmp_path, tiny):
+    """angles.csv goes through flycompile.results.tables: an infinite error is 'inf' (it used to be written 'nan')."""
+    from flycompile.experiments.ik import IKConfig, write_results
+    from flycompile.results.tables import read_csv
+
+    names = default_landmark_order(tiny)
+    t, Q = trajectory(tiny, T=12, seed=4)
+    kp = write_keypoints(tmp_path / "kp.csv", t, synth(tiny, Q, names), names)
+    cfg = IKConfig(**dict(EXACT, keypoints=kp))
+    res = solve_ik(tiny, cfg)
+    res["errors_mm"][3, 0], res["errors_mm"][4, 0], res["q"][5, 0] = np.inf, np.nan, -0.0
+    write_results(tiny, cfg, res, tmp_path / "out")
+    table = read_csv(tmp_path / "out" / "angles.csv")
+    err = table.column(f"err_{names[0]}_mm")
+    assert err[3] == "inf" and err[4] == "nan" and table.column(f"q_{tiny.dof_names[0]}")[5] == "0.0"
+    data = table.numbers()
+    assert np.isinf(data[3, table.header.index(f"err_{names[0]}_mm")])
+    assert np.array_equal(data[:, 3:3 + len(tiny.dof_names)][[0, 1, 2, 6]], res["q"][[0, 1, 2, 6]])

@@ -64,6 +64,21 @@ def test_replay_writes_every_output(run):
         assert fd["tracking"][d]["r2"] > 0.9, (d, fd["tracking"][d])
 
 
+def test_the_results_layer_reads_what_replay_writes(run):
+    """flycompile.results.replay_files.read_replay (what synergy reads) gives the SO activations and frame validity."""
+    from flycompile.results.replay_files import read_replay
+
+    model, (res, _) = run
+    rr = read_replay(res.outdir)
+    _, labels, a, _ = read_sto(res.outdir / "activations.sto")
+    assert rr.muscle_names == tuple(model.muscle_names) == tuple(labels) and rr.n_frames == 80
+    assert np.allclose(rr.activations, a, rtol=0, atol=1e-12) and rr.so_infeasible is not None
+    s = json.loads((res.outdir / "summary.json").read_text())["results"]["static_optimization"]
+    assert np.flatnonzero(rr.so_infeasible).tolist() == s["infeasible_frame_indices"]
+    means = s["mean_activation"]
+    assert all(abs(float(rr.activations[:, i].mean()) - means[m]) < 1e-12 for i, m in enumerate(rr.muscle_names))
+
+
 def test_replay_is_deterministic(run):
     _, (a, b) = run
     for name in ("activations.csv", "forces.csv", "torques.csv", "angles.csv", "angles_simulated.sto",
