@@ -1,3 +1,3 @@
-"""Results of a run: number formatting and tables, figures, the run folder, the HTML report.
-May import: plumbing, spec, model, motion, sim.
+"""Results of a run: ``tables`` (one number format, CSV in and out), ``figures`` (one PNG writer), ``replay_files``
+(a replay results folder read back), ``report`` (the HTML page).  May import: plumbing, spec, model, motion, sim.
 """
