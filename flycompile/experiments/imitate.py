@@ -172,7 +172,7 @@ def eval_start_frames(n_frames: int, n: int) -> np.ndarray:
 
 
 def write_csv(path: Path, header, rows) -> None:
-    """A table of this experiment (``eval.csv``, roll-outs; also the study's) by :func:`flycompile.results.tables.write_csv`."""
+    """A table (``eval.csv``, roll-outs; also the study's), by :func:`flycompile.results.tables.write_csv`."""
     tables.write_csv(path, header, rows)
 
 

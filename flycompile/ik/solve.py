@@ -108,7 +108,8 @@ def solve_ik(model, config: IKSettings | dict, *, rng=None, kin=None) -> dict:
     bad_resid = worst > cfg.mask_above_mm if cfg.mask_above_mm is not None else np.zeros(T, dtype=bool)
     bad = (~valid | bad_limit | bad_resid) & sel
     return {"config": cfg, "t": t, "keypoints": P, "targets": targets, "valid": valid, "selected": sel,
-            "bouts": bouts, "landmarks": landmarks, "fitted": [n for n in landmarks if n in fitted], "dofs": dofs, "q": Q, "errors_mm": E, "lo": lo, "hi": hi,
+            "bouts": bouts, "landmarks": landmarks, "fitted": [n for n in landmarks if n in fitted], "dofs": dofs,
+            "q": Q, "errors_mm": E, "lo": lo, "hi": hi,
             "locked": locked, "at_lower": at_lo, "at_upper": at_hi, "alignment": align.info,
             "bad": bad, "bad_counts": {"missing_keypoints": int((~valid & sel).sum()),
                                        "at_limit": int((bad_limit & valid & sel).sum()),
