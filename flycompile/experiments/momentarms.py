@@ -26,8 +26,10 @@ it is opposite, verdict), ``summary.md`` (both tables, markdown), ``moment_arms_
 (one panel per DoF; muscles coloured by group, MuJoCo solid, OpenSim dashed), and
 ``summary.json`` (written by the Experiment base: max |MuJoCo − OpenSim|, counts, timings).
 
-Literature roles: the table of ../shared/data/README.md (Miller numbering; roles from Soler et
-al. 2004 and Azevedo et al. 2024), copied verbatim into :data:`LITERATURE_ROLES`.  A declared
+Literature roles: read from the species' data beside the spec (``literature_roles.yaml`` in the
+spec file's folder, :mod:`flycompile.spec.literature`; for the bundled Drosophila specs,
+``specs/drosophila/literature_roles.yaml``: Miller numbering, roles from Soler et al. 2004 and
+Azevedo et al. 2024); a spec with no such file has none (``n/a``).  A declared
 action *agrees with the literature* when its role names one of the role words of the
 literature entry and its direction matches the DoF's named positive direction (``Dof.positive``:
 a negative action about a DoF whose positive direction is ``remotion`` is ``promotion``).  A
@@ -51,26 +53,7 @@ from pydantic import Field, field_validator
 from flycompile.errors import FlycompileError
 from flycompile.experiments.base import Experiment, ExperimentConfig
 from flycompile.io import atomic_write_bytes, atomic_write_text
-
-# ../shared/data/README.md, "Muscle groups (Miller numbering; roles from Soler et al. 2004, Azevedo et al. 2024)",
-# verbatim; the names are those of flymimic_best_combined.osim (Özdil, Ning et al. 2025) and the bundled foreleg.
-LITERATURE_ROLES = MappingProxyType({
-    "LFC_tergopleural_promotor_a": "coxa promotion (swing)",
-    "LFC_tergopleural_promotor_b": "coxa promotion (swing)",
-    "LFC_pleural_promotor": "coxa promotion (swing)",
-    "LFC_pleural_remotor_and_abductor": "coxa remotion and abduction (stance onset)",
-    "LFC_sternal_anterior_rotator": "coxa rotation",
-    "LFC_sternal_posterior_rotator": "coxa remotion/rotation (stance)",
-    "LFC_sternal_adductor": "coxa adduction",
-    "LFF_trochanter_flexor_a": "trochanter flexion",
-    "LFF_trochanter_flexor_b": "trochanter flexion",
-    "LFF_accesory_trochanter_flexor": "trochanter flexion",
-    "LFF_sterno-tergo-trochanter_extensor_a": "trochanter extension",
-    "LFF_sterno-tergo-trochanter_extensor_b": "trochanter extension",
-    "LFF_trochanter_extensor": "trochanter extension",
-    "LFTibia_flex_93434": "tibia flexion",
-    "LFTibia_extensor_93932": "tibia extension",
-})
+from flycompile.spec.literature import literature_roles_beside
 
 # Directions of motion and their opposites (a DoF's negative direction is the opposite of its named positive one).
 _OPPOSITE = MappingProxyType({
@@ -164,9 +147,17 @@ def _role_words(text: str) -> set[str]:
     return {w for w in _ROLE_WORDS if re.search(rf"\b{w}\b", text.lower())}
 
 
-def literature_check(model, muscle: str, dof: str, direction: int, role: str) -> dict:
-    """How one declared action relates to the literature role and to the DoF's named positive direction."""
-    lit = LITERATURE_ROLES.get(muscle, "")
+def literature_roles(model) -> dict[str, str]:
+    """{muscle: literature role} from the species' data beside the Model's spec file ({} if there is none)."""
+    roles, _ = literature_roles_beside(model.source)
+    return {} if roles is None else roles.roles()
+
+
+def literature_check(model, muscle: str, dof: str, direction: int, role: str, literature=None) -> dict:
+    """How one declared action relates to the literature role and to the DoF's named positive direction.
+
+    ``literature``: {muscle: literature role}; default: :func:`literature_roles` of the Model."""
+    lit = (literature_roles(model) if literature is None else literature).get(muscle, "")
     words = _role_words(_norm_role(role))
     role_agrees = "n/a" if not lit else ("yes" if words and words <= _role_words(lit) else "no")
     pos = _norm_role(model.dof(dof).positive)
@@ -331,6 +322,10 @@ def run_momentarms(model, config: MomentArmsConfig, outdir: Path) -> dict:
     atomic_write_text(outdir / "moment_arms.csv", "\n".join(lines) + "\n")
 
     # ---- per protocol × DoF × spanning muscle
+    lit_table, lit_file = literature_roles_beside(model.source)
+    literature = {} if lit_table is None else lit_table.roles()
+    lit_about = ({"file": str(lit_file), "source": lit_table.source,
+                  "muscles_named": sum(1 for mu in muscles if mu in literature)} if lit_table is not None else None)
     declared = {(mu, d): s for mu, d, s in declared_actions(model)}
     stats = []
     max_diff = {"value_mm": 0.0 if use_os else None, "protocol": "", "dof": "", "muscle": "", "angle": None}
@@ -372,7 +367,7 @@ def run_momentarms(model, config: MomentArmsConfig, outdir: Path) -> dict:
     table = []
     for mus in model.muscles:
         if not mus.actions:
-            table.append({"muscle": mus.name, "group": mus.group, "literature_role": LITERATURE_ROLES.get(mus.name, ""),
+            table.append({"muscle": mus.name, "group": mus.group, "literature_role": literature.get(mus.name, ""),
                           "dof": "", "declared_direction": "", "declared_role": "", "verdict": "no declared action"})
             continue
         for a in mus.actions:
@@ -380,7 +375,7 @@ def run_momentarms(model, config: MomentArmsConfig, outdir: Path) -> dict:
             i, j = muscles.index(mus.name), di[a.dof]
             row = {"muscle": mus.name, "group": mus.group, "dof": a.dof,
                    "declared_direction": "positive" if s > 0 else "negative", "declared_role": a.role}
-            row.update(literature_check(model, mus.name, a.dof, s, a.role))
+            row.update(literature_check(model, mus.name, a.dof, s, a.role, literature))
             row["moment_arm_default_mujoco"] = float(mj_def[i, j])
             row["moment_arm_default_opensim"] = float(os_def[i, j]) if os_def is not None else float("nan")
             ok_all = s * mj_def[i, j] > 0
@@ -421,7 +416,8 @@ def run_momentarms(model, config: MomentArmsConfig, outdir: Path) -> dict:
         pairs.append(row)
 
     # ---- markdown
-    atomic_write_text(outdir / "summary.md", _markdown(model, config, stats, table, pairs, max_diff, use_os, os_note))
+    atomic_write_text(outdir / "summary.md", _markdown(model, config, stats, table, pairs, max_diff, use_os, os_note,
+                                                       lit_about))
 
     # ---- plots
     plots = []
@@ -434,7 +430,7 @@ def run_momentarms(model, config: MomentArmsConfig, outdir: Path) -> dict:
     # literature role words no declared action covers (e.g. a 'remotion and abduction' muscle declaring one)
     undeclared = {}
     for mus in model.muscles:
-        lit_words = _role_words(LITERATURE_ROLES.get(mus.name, ""))
+        lit_words = _role_words(literature.get(mus.name, ""))
         have = set().union(*(_role_words(_norm_role(a.role)) for a in mus.actions)) if mus.actions else set()
         if lit_words - have:
             undeclared[mus.name] = sorted(lit_words - have)
@@ -459,6 +455,7 @@ def run_momentarms(model, config: MomentArmsConfig, outdir: Path) -> dict:
         "declared_actions_matching": len(matches),
         "declared_actions_not_matching": not_matching,
         "literature_roles_not_declared": undeclared,
+        "literature_roles": lit_about,
         "antagonist_pairs": pairs,
         "sign_table": [{k: t[k] for k in ("muscle", "dof", "declared_direction", "declared_role", "literature_role",
                                             "verdict") if k in t} for t in table],
@@ -529,7 +526,7 @@ def _deg_iv(iv) -> str:
     return ", ".join(f"{math.degrees(a):.1f}..{math.degrees(b):.1f}°" for a, b in iv)
 
 
-def _markdown(model, config, stats, table, pairs, max_diff, use_os, os_note) -> str:
+def _markdown(model, config, stats, table, pairs, max_diff, use_os, os_note, lit_about=None) -> str:
     out = [f"# Moment arms: {model.name}", ""]
     out.append(f"Moment arm r = −∂L/∂q (OpenSim's convention), in µm; each DoF swept over its range in "
                f"{config.points} evenly spaced poses. Protocols: "
@@ -543,7 +540,9 @@ def _markdown(model, config, stats, table, pairs, max_diff, use_os, os_note) -> 
     else:
         out.append(f"Engine: MuJoCo (ten_J of the compiled MJCF); OpenSim skipped ({os_note}).")
     out += ["", "## Sign table (declared actions vs literature roles and the model)", ""]
-    out.append("Literature role: ../shared/data/README.md (Soler et al. 2004; Azevedo et al. 2024). "
+    lit = (f"{Path(lit_about['file']).name} beside the spec ({lit_about['source']})" if lit_about
+           else "none (no literature_roles.yaml beside the spec)")
+    out.append(f"Literature role: {lit}. "
                "`sign` per protocol: + / − over the whole range, or mixed; *opposite on*: where the sign is "
                "not the declared one (bounded by zero crossings refined with Brent's method).")
     out.append("")
