@@ -6,7 +6,6 @@ of the paper's .osim, and world poses / muscle lengths must agree to round-off.
 
 from __future__ import annotations
 
-import importlib.util
 import math
 import re
 from pathlib import Path
@@ -483,13 +482,14 @@ def test_foreleg_spec_loads():
 
 
 def test_foreleg_spec_is_what_make_foreleg_produces(tmp_path):
-    spec = importlib.util.spec_from_file_location("make_foreleg", DROSO / "make_foreleg.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    from _data import generator
+
+    mod = generator("make_foreleg")
     out = tmp_path / "foreleg.yaml"
     warnings = mod.make(out, OSIM)
     assert warnings == []
-    assert out.read_bytes() == FORELEG.read_bytes(), "specs/drosophila/foreleg.yaml is stale: run make_foreleg.py"
+    assert out.read_bytes() == FORELEG.read_bytes(), \
+        "specs/drosophila/foreleg.yaml is stale: run python -m specs.drosophila.generators.make_foreleg"
     for f in (tmp_path / "meshes").iterdir():
         assert f.read_bytes() == (DROSO / "meshes" / f.name).read_bytes()
     # every mesh the foreleg needs is bundled (meshes/ also holds the middle and hind legs', from make_legs.py)

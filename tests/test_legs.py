@@ -5,7 +5,6 @@ fly, and replay on one leg (flycompile.model.legs, the replay experiment's `leg`
 from __future__ import annotations
 
 import json
-import sys
 from dataclasses import replace
 from pathlib import Path
 
@@ -230,12 +229,10 @@ def test_a_misplaced_insertion_is_caught(models, mj, tmp_path):
 def test_fly_is_composed_not_copied_and_reproducible():
     text = FLY.read_text()
     assert "include:" in text and "bodies:" not in text and "muscles:" not in text
-    sys.path.insert(0, str(SPECS))
-    try:
-        from make_legs import fly_text
-    finally:
-        sys.path.remove(str(SPECS))
-    assert text == fly_text(), "fly.yaml differs from make_legs.py's: rerun python specs/drosophila/make_legs.py"
+    from _data import generator
+
+    fly_text = generator("make_legs").fly_text
+    assert text == fly_text(), "fly.yaml differs from make_legs.py's: rerun python -m specs.drosophila.generators.make_legs"
 
 
 def test_fly_has_six_legs(fly):

@@ -11,8 +11,6 @@ such file beside it simply has no literature roles.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Optional
-
 import pydantic
 import yaml
 from pydantic import Field, field_validator
@@ -67,7 +65,7 @@ def load_literature_roles(path: str | Path) -> LiteratureRoles:
         raise FlycompileError(f"{path}: invalid literature roles:\n  " + "\n  ".join(lines)) from None
 
 
-def literature_roles_beside(spec_file: str | Path | None) -> tuple[Optional[LiteratureRoles], Optional[Path]]:
+def literature_roles_beside(spec_file: str | Path | None) -> tuple[LiteratureRoles | None, Path | None]:
     """The literature roles kept in the folder of a spec file, and that file; (None, None) when there are none."""
     if not spec_file:
         return None, None

@@ -1,6 +1,6 @@
 """Build specs/drosophila/foreleg.yaml from the paper's OpenSim model: a reproducible, checked curation.
 
-Run from anywhere:  python specs/drosophila/make_foreleg.py [--out PATH] [--osim PATH]
+Run from the repository root:  python -m specs.drosophila.generators.make_foreleg [--out PATH] [--osim PATH]
 
 What it does (every step is code, so the spec can be regenerated and diffed):
 
@@ -15,8 +15,8 @@ What it does (every step is code, so the spec can be regenerated and diffed):
    the default pose and checks it over the DoF's range (``_positive_checks``);
 4. adds the passive properties of the paper's MuJoCo variants (armature,
    damping, stiffness, per-DoF spring reference);
-5. declares each muscle's literature role (Soler et al. 2004; Azevedo et al.
-   2024, via the data README) as actions, mapped to a DoF and sign by step 3,
+5. declares each muscle's literature role (``literature_roles.yaml``: Soler et
+   al. 2004; Azevedo et al. 2024, via the data README) as actions, mapped to a DoF and sign by step 3,
    and checks each against the model's moment arm (−dL/dq, central differences
    of :func:`flycompile.kinematics.path_length`) at the default pose, over the
    DoF's range and at 200 random poses; disagreements and sign flips are
@@ -30,189 +30,74 @@ from __future__ import annotations
 
 import argparse
 import shutil
-import struct
 import sys
-import textwrap
 from pathlib import Path
 
 import numpy as np
 
-HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE.parent.parent))  # run from a checkout without installing
+from flycompile.importers import write_spec_yaml
+from flycompile.model.kinematics import body_transforms
+from flycompile.model.lower import lower
+from flycompile.spec.language import Spec
+from specs.drosophila.generators import common
+from specs.drosophila.generators.common import (
+    DROSO,
+    N_RANDOM,
+    OSIM,
+    PAPER,
+    PASSIVE,
+    SEED,
+    SRC,
+    Geometry,
+    angle,
+    fmt,
+    import_source,
+    stl_vertices,
+    wrap,
+)
 
-from flycompile.importers import import_osim, write_spec_yaml  # noqa: E402
-from flycompile.model.kinematics import body_transforms, path_length  # noqa: E402
-from flycompile.model.lower import lower  # noqa: E402
-from flycompile.spec.language import Spec  # noqa: E402
-
-OSIM = HERE / "source" / "flymimic_best_combined.osim"
-MESH_SEARCH = [HERE / "meshes", Path("/work/shared/data/meshes/stl")]
-OUT = HERE / "foreleg.yaml"
+OUT = DROSO / "foreleg.yaml"
 KEEP = r"^(Thorax|LF(Coxa|Trochanter|Femur|Tibia|Tarsus[1-5]))$"
-UNITS = "mm,g,s"
 
-PAPER = "Özdil, Ning et al. 2025"
-SRC = f"flymimic_best_combined.osim ({PAPER}, FlyMimic)"
-ROLE_SRC = "Soler et al. 2004; Azevedo et al. 2024 (role)"
 PASSIVE_SRC = f"{PAPER}, MuJoCo variants (FlyMimic)"
 
 JOINT_NAMES = {"joint_LFCoxa": "thorax_coxa", "joint_LFTrochanter": "coxa_trochanter", "joint_LFTibia": "femur_tibia"}
 
-# Passive properties of the paper's MuJoCo variants (data README): same armature, damping and stiffness on
-# every DoF, per-DoF spring reference in DoF order.  Units: g*mm^2, uN*mm*s/rad, uN*mm/rad, rad.
-ARMATURE = 5e-4
-DAMPING = 0.02
-STIFFNESS = 0.4
+# Per-DoF spring reference of the paper's MuJoCo variants (data README), rad, in DoF order; the other passive
+# properties are the same on every DoF (common.PASSIVE).
 SPRING_REF = {"joint_LFCoxa_yaw": -0.11, "joint_LFCoxa_pitch": 0.35, "joint_LFCoxa_roll": 0.5,
               "joint_LFTrochanter_yaw": -0.1, "joint_LFTrochanter_pitch": -2.8, "joint_LFTrochanter_roll": 0.0,
               "joint_LFTibia_pitch": 2.0}
 
-# (positive name, negative name) of each DoF; _positive_checks() verifies them on the model and fails otherwise.
-DIRECTIONS = {
-    "joint_LFCoxa_yaw": ("abduction", "adduction"),
-    "joint_LFCoxa_pitch": ("remotion", "promotion"),
-    "joint_LFCoxa_roll": ("posterior rotation", "anterior rotation"),
-    "joint_LFTrochanter_yaw": ("femur adduction", "femur abduction"),
-    "joint_LFTrochanter_pitch": ("extension", "flexion"),
-    "joint_LFTrochanter_roll": ("medial rotation", "lateral rotation"),
-    "joint_LFTibia_pitch": ("flexion", "extension"),
-}
-
-# The literature roles (data README table) → (DoF, anatomical direction name in DIRECTIONS)
-ROLE_MOTION = {
-    "promotion": ("joint_LFCoxa_pitch", "promotion"),
-    "remotion": ("joint_LFCoxa_pitch", "remotion"),
-    "abduction": ("joint_LFCoxa_yaw", "abduction"),
-    "adduction": ("joint_LFCoxa_yaw", "adduction"),
-    # "anterior/posterior rotator": read as the rotation of the coxa about its long axis that moves the
-    # femur tip anteriorly / posteriorly (an interpretation: the sources name no sign convention)
-    "anterior rotation": ("joint_LFCoxa_roll", "anterior rotation"),
-    "posterior rotation": ("joint_LFCoxa_roll", "posterior rotation"),
-    "trochanter flexion": ("joint_LFTrochanter_pitch", "flexion"),
-    "trochanter extension": ("joint_LFTrochanter_pitch", "extension"),
-    "tibia flexion": ("joint_LFTibia_pitch", "flexion"),
-    "tibia extension": ("joint_LFTibia_pitch", "extension"),
-}
-
-# muscle → (Miller number, literature role as written in the data README, roles declared as actions)
-MUSCLES = {
-    "LFC_tergopleural_promotor_a": ("28a", "coxa promotion (swing)", ["promotion"]),
-    "LFC_tergopleural_promotor_b": ("28b", "coxa promotion (swing)", ["promotion"]),
-    "LFC_pleural_remotor_and_abductor": ("29", "coxa remotion and abduction (stance onset)", ["remotion", "abduction"]),
-    "LFC_pleural_promotor": ("30", "coxa promotion (swing)", ["promotion"]),
-    "LFC_sternal_anterior_rotator": ("31", "coxa rotation", ["anterior rotation"]),
-    "LFC_sternal_posterior_rotator": ("32", "coxa remotion/rotation (stance)", ["remotion", "posterior rotation"]),
-    "LFC_sternal_adductor": ("33", "coxa adduction", ["adduction"]),
-    "LFF_trochanter_flexor_a": ("", "trochanter flexion", ["trochanter flexion"]),
-    "LFF_trochanter_flexor_b": ("", "trochanter flexion", ["trochanter flexion"]),
-    "LFF_accesory_trochanter_flexor": ("", "trochanter flexion", ["trochanter flexion"]),
-    "LFF_sterno-tergo-trochanter_extensor_a": ("", "trochanter extension", ["trochanter extension"]),
-    "LFF_sterno-tergo-trochanter_extensor_b": ("", "trochanter extension", ["trochanter extension"]),
-    "LFF_trochanter_extensor": ("", "trochanter extension", ["trochanter extension"]),
-    "LFTibia_flex_93434": ("", "tibia flexion", ["tibia flexion"]),
-    "LFTibia_extensor_93932": ("", "tibia extension", ["tibia extension"]),
-}
+# (positive name, negative name) of each DoF (common.DIRECTIONS by the foreleg's DoF names); _positive_checks()
+# verifies them on the model and fails otherwise.
+DIRECTIONS = {f"joint_LF{k}": v for k, v in common.DIRECTIONS.items()}
+# A declared literature role -> (DoF, anatomical direction name in DIRECTIONS)
+ROLE_MOTION = {role: (f"joint_LF{k}", motion) for role, (k, motion) in common.ROLE_MOTION.items()}
 GROUP_OF_JOINT = {"thorax_coxa": "ThC", "coxa_trochanter": "CTr", "femur_tibia": "FTi"}
 
 # Segment lengths between the 3D keypoints of the two recordings described in the data README (median over
-# frames, mm), measured once from ../shared/data/pose3d/*.csv; used only to choose the CTr landmark.
+# frames, mm), measured once from their bundled copies in data/recordings/ (*_pose3d.csv); used only to choose the
+# CTr landmark.
 KEYPOINT_CTR_FTI = {"grooming (SeqIKPy, Anipose)": 0.7308, "walking (DeepFly3D)": 0.7312}
 KEYPOINT_TITA_CLAW = {"grooming (SeqIKPy, Anipose)": 0.5991, "walking (DeepFly3D)": 0.7847}
 
-N_RANDOM = 200
-SEED = 0
-H = 1e-6  # rad, central-difference step for moment arms
-
 
 # ----------------------------------------------------------------------------- helpers
-def stl_vertices(path: Path) -> np.ndarray:
-    """Vertices of a binary or ASCII STL (n, 3)."""
-    data = path.read_bytes()
-    n = struct.unpack("<I", data[80:84])[0] if len(data) >= 84 else 0
-    if len(data) == 84 + 50 * n:
-        rec = np.frombuffer(data[84:], dtype=np.dtype([("n", "<f4", 3), ("v", "<f4", (3, 3)), ("a", "<u2")]))
-        return rec["v"].reshape(-1, 3).astype(float)
-    pts = [line.split()[1:4] for line in data.decode("ascii", "replace").splitlines() if line.strip().startswith("vertex")]
-    return np.array(pts, dtype=float)
-
-
-def fmt(x: float, nd: int = 1) -> str:
-    s = f"{x:+.{nd}f}"
-    return "0" if float(s) == 0 else s
-
-
-def _wrap(text: str, width: int = 108) -> str:
-    """Wrap each paragraph line of a comment (continuation lines indented by two)."""
-    return "\n".join("\n".join(textwrap.wrap(line, width, subsequent_indent="  ", break_on_hyphens=False)) or ""
-                     for line in text.splitlines())
-
-
 def build_model(data: dict):
     return lower(Spec.model_validate(data))
 
 
-class Geometry:
-    """Points of the lowered model in the Thorax frame, moment arms, and pose sampling."""
-
-    def __init__(self, model):
-        self.m = model
-        self.q0 = model.default_q()
-        self.idx = {n: i for i, n in enumerate(model.dof_names)}
-        rng = np.random.default_rng(SEED)
-        lo, hi = model.q_range().T
-        self.Q = lo + (hi - lo) * rng.random((N_RANDOM, len(lo)))
-        self._arms: dict = {}
-
-    def cached_points(self, q) -> dict:
-        """:meth:`points` of the last pose asked for again: each direction test reads several points of one pose."""
-        key = q.tobytes()
-        if getattr(self, "_last_points", (None,))[0] != key:
-            self._last_points = (key, self.points(q))
-        return self._last_points[1]
+class ForelegGeometry(Geometry):
+    """The foreleg's points in the Thorax frame (joint centres by body), with the shared moment arms and poses."""
 
     def points(self, q) -> dict:
         Ts = body_transforms(self.m, q)
         Tt = np.linalg.inv(Ts["Thorax"])
         return {b: (Tt @ Ts[b][:, 3])[:3] for b in ("LFCoxa", "LFTrochanter", "LFTibia", "LFTarsus1")}
 
-    def d(self, f, q, i):
-        qp, qm = q.copy(), q.copy()
-        qp[i] += H
-        qm[i] -= H
-        return (f(qp) - f(qm)) / (2 * H)
 
-    def along_range(self, i, n=41, base=None):
-        lo, hi = self.m.dofs[i].range
-        for x in np.linspace(lo, hi, n):
-            q = (self.q0 if base is None else base).copy()
-            q[i] = x
-            yield q
-
-    def arms(self, i: int) -> dict:
-        """Moment arms about DoF i of every muscle: {name: (at default, along the range with the others at default (41,),
-        at random poses (N,), along the range with the others at mid-range (41,) -- the paper's Fig. 3D protocol)}."""
-        if i not in self._arms:
-            mid = self.m.q_range().mean(axis=1)
-            poses = [self.q0] + list(self.along_range(i)) + list(self.Q) + list(self.along_range(i, base=mid))
-            r = np.zeros((len(poses), len(self.m.muscles)))
-            for k, q in enumerate(poses):
-                qp, qm = q.copy(), q.copy()
-                qp[i] += H
-                qm[i] -= H
-                Tp, Tm = body_transforms(self.m, qp), body_transforms(self.m, qm)
-                for n, mu in enumerate(self.m.muscles):
-                    r[k, n] = -(path_length(Tp, mu.path) - path_length(Tm, mu.path)) / (2 * H)
-            nq = 42 + len(self.Q)
-            self._arms[i] = {mu.name: (r[0, n], r[1:42, n], r[42:nq, n], r[nq:, n]) for n, mu in enumerate(self.m.muscles)}
-        return self._arms[i]
-
-
-def _angle(a, b, c) -> float:
-    u, v = a - b, c - b
-    return float(np.arccos(np.clip(u @ v / np.linalg.norm(u) / np.linalg.norm(v), -1, 1)))
-
-
-def _positive_checks(g: Geometry) -> dict[str, str]:
+def _positive_checks(g: ForelegGeometry) -> dict[str, str]:
     """Check DIRECTIONS on the model; returns one comment per DoF.  Thorax frame: x anterior, y left, z dorsal."""
     P = g.cached_points
 
@@ -223,11 +108,11 @@ def _positive_checks(g: Geometry) -> dict[str, str]:
         "joint_LFCoxa_roll": (lambda q: P(q)["LFTibia"][0], -1,
                               "rotation about the coxa's long axis; d(x of FTi)/dq < 0: the femur tip moves posteriorly"),
         "joint_LFTrochanter_yaw": (lambda q: P(q)["LFTibia"][1], -1, "d(y of FTi)/dq < 0: the femur tip moves medially"),
-        "joint_LFTrochanter_pitch": (lambda q: _angle(P(q)["LFCoxa"], P(q)["LFTrochanter"], P(q)["LFTibia"]), +1,
+        "joint_LFTrochanter_pitch": (lambda q: angle(P(q)["LFCoxa"], P(q)["LFTrochanter"], P(q)["LFTibia"]), +1,
                                      "the coxa-femur angle (ThC-CTr-FTi) opens"),
         "joint_LFTrochanter_roll": (lambda q: P(q)["LFTarsus1"][1], -1,
                                     "rotation about the femur's long axis; d(y of TiTa)/dq < 0: the tibia tip swings medially"),
-        "joint_LFTibia_pitch": (lambda q: _angle(P(q)["LFTrochanter"], P(q)["LFTibia"], P(q)["LFTarsus1"]), -1,
+        "joint_LFTibia_pitch": (lambda q: angle(P(q)["LFTrochanter"], P(q)["LFTibia"], P(q)["LFTarsus1"]), -1,
                                 "the femur-tibia angle (CTr-FTi-TiTa) closes"),
     }
     out = {}
@@ -245,7 +130,7 @@ def _positive_checks(g: Geometry) -> dict[str, str]:
     return out
 
 
-def _action(g: Geometry, muscle, role: str) -> tuple[dict, str, str]:
+def _action(g: ForelegGeometry, muscle, role: str, role_src: str) -> tuple[dict, str, str]:
     """The declared action, its model check as a comment line, and a short verdict for the provenance."""
     dof, motion = ROLE_MOTION[role]
     pos, neg = DIRECTIONS[dof]
@@ -277,7 +162,7 @@ def _action(g: Geometry, muscle, role: str) -> tuple[dict, str, str]:
             f"with the other DoFs at mid-range the sign FLIPS for q in "
             f"[{xs[wrong_mid].min():.2f}, {xs[wrong_mid].max():.2f}] rad (41-point sweep)")
         check += "; flips over the range with the others at mid-range"
-    act = {"dof": dof, "direction": direction, "role": role, "source": f"{ROLE_SRC}; sign checked on the model: {check}"}
+    act = {"dof": dof, "direction": direction, "role": role, "source": f"{role_src}; sign checked on the model: {check}"}
     return act, detail + (f" -> {verdict}" if verdict else f" -> agrees over the whole {dof} range"), verdict
 
 
@@ -299,7 +184,9 @@ def _group(model, muscle) -> str:
 # ----------------------------------------------------------------------------- the curation
 def make(out: Path, osim: Path) -> list[str]:
     warnings: list[str] = []
-    data = import_osim(osim, keep=KEEP, units=UNITS, mesh_search=MESH_SEARCH, warnings=warnings)
+    data = import_source(osim, KEEP, warnings)
+    roles = common.literature_roles()
+    role_src = f"{roles.source} (role)"
     comments: dict[tuple, str] = {}
 
     # joints: rename; DoF passive properties
@@ -315,10 +202,10 @@ def make(out: Path, osim: Path) -> list[str]:
             # a muscle-driven simulation needs every anatomical range enforced: without limits the coxa
             # leaves its range under full activation. Our choice, not the paper's; the ranges are the paper's.
             new["clamped"] = True
-            new["stiffness"] = passive(STIFFNESS)
+            new["stiffness"] = passive(PASSIVE["stiffness"])
             new["spring_ref"] = SPRING_REF[n]
-            new["damping"] = passive(DAMPING)
-            new["armature"] = passive(ARMATURE)
+            new["damping"] = passive(PASSIVE["damping"])
+            new["armature"] = passive(PASSIVE["armature"])
             dof.clear()
             dof.update(new)
 
@@ -337,7 +224,7 @@ def make(out: Path, osim: Path) -> list[str]:
     # landmarks are chosen below; the .osim's markers (m_coxa, ...) sit at the same body origins
     data.pop("landmarks", None)
     model = build_model(data)
-    g = Geometry(model)
+    g = ForelegGeometry(model)
 
     # DoF directions, checked on the model
     checks = _positive_checks(g)
@@ -349,18 +236,19 @@ def make(out: Path, osim: Path) -> list[str]:
     muscles = []
     for mi, mu in enumerate(data["muscles"]):
         mm = model.muscle(mu["name"])
-        miller, lit, roles = MUSCLES[mu["name"]]
+        entry = roles.muscles[mu["name"]]
+        miller, lit, declared = entry.number, entry.role, entry.declared
         actions, lines, verdicts = [], [], []
-        for role in roles:
-            act, line, verdict = _action(g, mm, role)
+        for role in declared:
+            act, line, verdict = _action(g, mm, role, role_src)
             actions.append(act)
             lines.append(line)
             if verdict:
                 verdicts.append(verdict)
         r0 = [g.arms(i)[mm.name][0] for i in range(len(model.dofs))]
         spanned = ", ".join(f"{n.replace('joint_LF', '')} {fmt(r * 1000)}" for n, r in zip(model.dof_names, r0) if abs(r) > 1e-9)
-        head = f"{'Miller ' + miller + ', ' if miller else ''}{mu['name']}: literature role {lit} ({ROLE_SRC.replace(' (role)', '')})"
-        if any("rotation" in r for r in roles):
+        head = f"{'Miller ' + miller + ', ' if miller else ''}{mu['name']}: literature role {lit} ({roles.source})"
+        if any("rotation" in r for r in declared):
             head += (". The direction of rotation is read from the muscle's name (anterior/posterior rotator: the "
                      "rotation moving the femur tip anteriorly/posteriorly); the sources give no sign convention")
         comments[("muscles", mi)] = "\n".join([head, f"model moment arms (-dL/dq, um) at the default pose: {spanned}"] + lines)
@@ -448,7 +336,7 @@ def make(out: Path, osim: Path) -> list[str]:
     header = ("Drosophila left foreleg (7 DoFs, 15 MTUs), generated by make_foreleg.py from source/flymimic_best_combined.osim\n"
               f"({PAPER}, FlyMimic, Apache-2.0). Do not edit by hand: change make_foreleg.py and rerun it.\n"
               "Units: mm, g, s, rad; forces uN, torques uN*mm.")
-    comments = {k: _wrap(v) for k, v in comments.items()}
+    comments = {k: wrap(v) for k, v in comments.items()}
     write_spec_yaml(spec, out, header=header, comments=comments)
     return warnings
 

@@ -1,6 +1,6 @@
 """Build specs/drosophila/midleg.yaml, hindleg.yaml and fly.yaml: the middle and hind legs by homology, and the whole fly.
 
-Run from anywhere:  python specs/drosophila/make_legs.py [--outdir DIR]
+Run from the repository root:  python -m specs.drosophila.generators.make_legs [--outdir DIR]
 
 No muscle data is published for the middle and hind legs of *Drosophila*: their geometry is
 measured (NeuroMechFly v2 / FlyMimic), their joint ranges are estimated from recorded walking,
@@ -58,34 +58,37 @@ from pathlib import Path
 
 import numpy as np
 
-HERE = Path(__file__).resolve().parent
-ROOT = HERE.parent.parent
-sys.path.insert(0, str(ROOT))  # run from a checkout without installing
-sys.path.insert(0, str(HERE))
+from flycompile.experiments.ik import solve_ik
+from flycompile.importers import write_spec_yaml
+from flycompile.model.kinematics import body_transforms, path_length
+from flycompile.model.lower import lower
+from flycompile.spec.language import Spec
+from specs.drosophila.generators import common
+from specs.drosophila.generators.common import (
+    DROSO,
+    FORELEG,
+    N_RANDOM,
+    NMF_JSON,
+    OSIM,
+    PAPER,
+    PASSIVE,
+    RECORDINGS,
+    ROLE_MOTION,
+    SEED,
+    SRC,
+    angle,
+    find_mesh,
+    fmt,
+    import_source,
+    require,
+    stl_vertices,
+    wrap,
+)
 
-from make_foreleg import DIRECTIONS as FORELEG_DIRECTIONS  # noqa: E402
-from make_foreleg import MUSCLES as FORELEG_MUSCLES  # noqa: E402
-from make_foreleg import Geometry as ForelegGeometry  # noqa: E402
-from make_foreleg import _angle, _wrap, fmt, stl_vertices  # noqa: E402
+WALKING = RECORDINGS / "walking_df3d_210902_PR_fly1_pose3d.csv"
 
-from flycompile.experiments.ik import solve_ik  # noqa: E402
-from flycompile.importers import import_osim, write_spec_yaml  # noqa: E402
-from flycompile.model.kinematics import body_transforms, path_length  # noqa: E402
-from flycompile.model.lower import lower  # noqa: E402
-from flycompile.spec.language import Spec  # noqa: E402
-
-OSIM = HERE / "source" / "flymimic_best_combined.osim"
-NMF_JSON = HERE / "source" / "nmf_legs_LF_LM_LH.json"
-FORELEG = HERE / "foreleg.yaml"
-WALKING = ROOT / "data" / "recordings" / "walking_df3d_210902_PR_fly1_pose3d.csv"
-MESH_SEARCH = [HERE / "meshes", Path("/work/shared/data/meshes/stl")]
-UNITS = "mm,g,s"
-
-PAPER = "Özdil, Ning et al. 2025"
-SRC = f"flymimic_best_combined.osim ({PAPER}, FlyMimic)"
 NMF = "NeuroMechFly v2"  # flygym 1.2.1
 NMF_FULL = "NeuroMechFly v2 (flygym 1.2.1)"
-ROLE_SRC = "Soler et al. 2004; Azevedo et al. 2024"
 
 LEGS = {
     "LM": {"file": "midleg.yaml", "name": "drosophila_midleg", "word": "middle"},
@@ -132,12 +135,11 @@ BRANCH_DEG = {"Coxa_yaw": (-90, 90), "Coxa_pitch": (-90, 90), "Coxa_roll": (-30,
 MARGIN_MIN_DEG = 10.0  # each side of the walking range: max(10 deg, 25 % of the walking span)
 MARGIN_FRAC = 0.25
 
-# Passive joint properties of the paper's MuJoCo variants (the same on every DoF of the foreleg), copied.
-PASSIVE = {"stiffness": 0.4, "damping": 0.02, "armature": 5e-4}
+# Passive joint properties: the foreleg's (common.PASSIVE: the paper's MuJoCo variants, the same on every DoF), copied.
 
-# (positive, negative) as the foreleg's (make_foreleg.DIRECTIONS, keyed here without the LF prefix);
+# (positive, negative) as the foreleg's (common.DIRECTIONS, keyed without the LF prefix);
 # _positive_checks() verifies each on this leg's model
-DIRECTIONS = {k.replace("joint_LF", ""): v for k, v in FORELEG_DIRECTIONS.items()}
+DIRECTIONS = common.DIRECTIONS
 # The foreleg's names of the CTr yaw and roll describe their effect at the foreleg's pose (femur tip medial, tibia tip
 # medial).  At the middle and hind legs' default poses (femur pointing laterally / posterolaterally) the same axes
 # move the femur tip and the tibia tip mainly anteriorly, so those two DoFs are named, and checked, by that effect.
@@ -146,21 +148,10 @@ MID_HIND_DIRECTIONS = {
     "Trochanter_roll": ("anterior rotation", "posterior rotation"),
 }
 
-ROLE_MOTION = {  # literature role -> (DoF suffix, direction name), as in make_foreleg.py
-    "promotion": ("Coxa_pitch", "promotion"), "remotion": ("Coxa_pitch", "remotion"),
-    "abduction": ("Coxa_yaw", "abduction"), "adduction": ("Coxa_yaw", "adduction"),
-    "anterior rotation": ("Coxa_roll", "anterior rotation"), "posterior rotation": ("Coxa_roll", "posterior rotation"),
-    "trochanter flexion": ("Trochanter_pitch", "flexion"), "trochanter extension": ("Trochanter_pitch", "extension"),
-    "tibia flexion": ("Tibia_pitch", "flexion"), "tibia extension": ("Tibia_pitch", "extension"),
-}
-
 def directions(key: str) -> tuple[str, str]:
     return MID_HIND_DIRECTIONS.get(key, DIRECTIONS[key])
 
 
-N_RANDOM = 200
-SEED = 0
-H = 1e-6  # rad, central differences
 UM = 1000.0
 
 DOF_NOTE = (
@@ -228,13 +219,6 @@ def inside_hull(points, tris) -> np.ndarray:
     return _HULLS[key][1].find_simplex(np.asarray(points, float)) >= 0
 
 
-def find_mesh(name: str) -> Path:
-    for d in MESH_SEARCH:
-        if (d / name).is_file():
-            return d / name
-    raise SystemExit(f"mesh {name} not found in {', '.join(map(str, MESH_SEARCH))}")
-
-
 def margin_deg(span: float) -> float:
     return max(MARGIN_MIN_DEG, MARGIN_FRAC * span)
 
@@ -248,7 +232,7 @@ class Foreleg:
 
         import flycompile
 
-        self.raw = yaml.safe_load(FORELEG.read_text(encoding="utf-8"))
+        self.raw = yaml.safe_load(require(FORELEG, "the bundled foreleg spec").read_text(encoding="utf-8"))
         self.model = flycompile.load_model(FORELEG)
         self.muscles = {m["name"]: m for m in self.raw["muscles"]}
         self.thorax = next(b for b in self.raw["bodies"] if b["name"] == "Thorax")
@@ -360,8 +344,8 @@ class Transfer:
 
 
 # ----------------------------------------------------------------------------- moment arms and checks
-class Geometry(ForelegGeometry):
-    """The foreleg generator's moment arms and pose sampling (make_foreleg.Geometry) on this leg's model, with the
+class Geometry(common.Geometry):
+    """The generators' moment arms and pose sampling (common.Geometry) on this leg's model, with the
     direction-test points named by joint (ThC, CTr, FTi, TiTa) for any leg."""
 
     def __init__(self, model, leg: str):
@@ -391,11 +375,11 @@ def _positive_checks(g: Geometry) -> dict[str, str]:
         "Coxa_roll": (lambda x: P(x)["FTi"][0], -1,
                       "rotation about the coxa's long axis; d(x of FTi)/dq < 0: the femur tip moves posteriorly"),
         "Trochanter_yaw": (lambda x: P(x)["FTi"][0], +1, "d(x of FTi)/dq > 0: the femur tip moves anteriorly"),
-        "Trochanter_pitch": (lambda x: _angle(P(x)["ThC"], P(x)["CTr"], P(x)["FTi"]), +1,
+        "Trochanter_pitch": (lambda x: angle(P(x)["ThC"], P(x)["CTr"], P(x)["FTi"]), +1,
                              "the coxa-femur angle (ThC-CTr-FTi) opens"),
         "Trochanter_roll": (lambda x: P(x)["TiTa"][0], +1,
                             "rotation about the femur's long axis; d(x of TiTa)/dq > 0: the tibia tip swings anteriorly"),
-        "Tibia_pitch": (lambda x: _angle(P(x)["CTr"], P(x)["FTi"], P(x)["TiTa"]), -1,
+        "Tibia_pitch": (lambda x: angle(P(x)["CTr"], P(x)["FTi"], P(x)["TiTa"]), -1,
                         "the femur-tibia angle (CTr-FTi-TiTa) closes"),
     }
     out = {}
@@ -415,7 +399,7 @@ def _positive_checks(g: Geometry) -> dict[str, str]:
     return out
 
 
-def _action(g: Geometry, muscle: str, role: str, leg: str) -> tuple[dict, str, str]:
+def _action(g: Geometry, muscle: str, role: str, leg: str, role_src: str) -> tuple[dict, str, str]:
     """The declared action (the homologue's role), its check on this model, and a verdict for the provenance."""
     key, motion = ROLE_MOTION[role]
     dof = f"joint_{leg}{key}"
@@ -444,7 +428,7 @@ def _action(g: Geometry, muscle: str, role: str, leg: str) -> tuple[dict, str, s
                                                 f"[{xs[wrong_mid].min():.2f}, {xs[wrong_mid].max():.2f}] rad (41-point sweep)")
         check += "; flips over the range with the others at mid-range"
     act = {"dof": dof, "direction": direction, "role": role,
-           "source": f"the foreleg homologue's role ({ROLE_SRC}), assumed for this leg; sign checked on this model: {check}"}
+           "source": f"the foreleg homologue's role ({role_src}), assumed for this leg; sign checked on this model: {check}"}
     return act, detail + (f" -> {verdict}" if verdict else f" -> agrees over the whole {dof} range"), verdict
 
 
@@ -478,8 +462,7 @@ def _check_nmf(leg: str, bodies: dict, nmf: dict, other_thc: dict) -> str:
 
 
 def _bodies(leg: str, fore: Foreleg, out_dir: Path, warnings: list) -> tuple[list, dict]:
-    data = import_osim(OSIM, keep=rf"^(Thorax|{leg}({'|'.join(SEGMENTS)}))$", units=UNITS, mesh_search=MESH_SEARCH,
-                       warnings=warnings)
+    data = import_source(OSIM, rf"^(Thorax|{leg}({'|'.join(SEGMENTS)}))$", warnings)
     bodies = {b["name"]: b for b in data["bodies"]}
     # the Thorax exactly as the foreleg writes it (the fly composes the legs on one shared Thorax)
     th = bodies["Thorax"]
@@ -583,7 +566,7 @@ def _build(spec: dict, base: Path):
 def _estimate_pose(leg: str, spec: dict, fore: Foreleg, base: Path) -> tuple[dict, dict, dict, str]:
     """Ranges and the default pose from IK of the DeepFly3D walking recording (step 3 of the module docstring)."""
     model = _build(spec, base)
-    cfg = dict(IK, keypoints=str(WALKING), leg=leg, bounds="model",
+    cfg = dict(IK, keypoints=str(require(WALKING, "the walking recording")), leg=leg, bounds="model",
                bounds_deg={f"joint_{leg}{k}": v for k, v in BRANCH_DEG.items()},
                lock={f"joint_{leg}Trochanter_yaw": 0.0}, plot=False)
     res = solve_ik(model, cfg, rng=np.random.default_rng(SEED))
@@ -685,8 +668,7 @@ def make_leg(leg: str, out_dir: Path, fore: Foreleg, nmf: dict) -> tuple[dict, l
     warnings: list[str] = []
     bodies, data = _bodies(leg, fore, out_dir, warnings)
     other = "LH" if leg == "LM" else "LM"
-    other_bodies = {b["name"]: b for b in import_osim(OSIM, keep=rf"^(Thorax|{other}Coxa)$", units=UNITS,
-                                                       mesh_search=MESH_SEARCH, warnings=[])["bodies"]}
+    other_bodies = {b["name"]: b for b in import_source(OSIM, rf"^(Thorax|{other}Coxa)$", [])["bodies"]}
     nmf_note = _check_nmf(leg, {b["name"]: b for b in bodies}, nmf, {
         "leg": other, "osim": np.asarray(other_bodies[f"{other}Coxa"]["frame"]["translation"], float),
         "nmf": np.asarray(next(b for b in nmf[other] if b["body"] == f"{other}Coxa")["pos"], float)})
@@ -703,6 +685,7 @@ def make_leg(leg: str, out_dir: Path, fore: Foreleg, nmf: dict) -> tuple[dict, l
     model0 = _build(_spec(leg, data, bodies, joints, landmarks), out_dir)
 
     comments: dict[tuple, str] = {}
+    roles = common.literature_roles()
     g0 = Geometry(model0, leg)
     checks = _positive_checks(g0)
     for ji, j in enumerate(joints):
@@ -723,7 +706,7 @@ def make_leg(leg: str, out_dir: Path, fore: Foreleg, nmf: dict) -> tuple[dict, l
     for mi, m in enumerate(raw_muscles):
         acts, lines, verdicts = [], [], []
         for role in m["_roles"]:
-            act, line, verdict = _action(g, m["name"], role, leg)
+            act, line, verdict = _action(g, m["name"], role, leg, roles.source)
             acts.append(act)
             lines.append(line)
             if verdict:
@@ -731,7 +714,7 @@ def make_leg(leg: str, out_dir: Path, fore: Foreleg, nmf: dict) -> tuple[dict, l
         r0 = R0[:, mi]
         spanned = ", ".join(f"{dof_key(n)} {fmt(r * UM)}" for n, r in zip(model.dof_names, r0) if abs(r) > 1e-9)
         h = m["_homologue"]
-        miller = FORELEG_MUSCLES[h][0]
+        miller = roles.muscles[h].number
         head = (f"homologue of {h} ({'Miller ' + miller + '; ' if miller else ''}foreleg role: "
                 f"{', '.join(m['_roles'])}); path points "
                 f"transferred from the homologue's ({' -> '.join(m['_segs'])}); fibre and tendon slack lengths x"
@@ -762,7 +745,7 @@ def make_leg(leg: str, out_dir: Path, fore: Foreleg, nmf: dict) -> tuple[dict, l
                        "geometry); ranges from walking IK; muscles by homology with foreleg.yaml"},
         "credits": (f"Bodies and meshes: FlyMimic, {PAPER} (Apache-2.0); leg geometry and joint axes: {NMF_FULL} "
                     f"(Apache-2.0); walking keypoints: DeepFly3D (Apache-2.0); muscles: estimated by homology with the "
-                    f"foreleg of {PAPER}; roles: {ROLE_SRC}. Generated by specs/drosophila/make_legs.py; see NOTICE."),
+                    f"foreleg of {PAPER}; roles: {roles.source}. Generated by specs/drosophila/make_legs.py; see NOTICE."),
         "bodies": bodies,
         "joints": joints,
         "muscles": muscles,
@@ -788,7 +771,7 @@ def make_leg(leg: str, out_dir: Path, fore: Foreleg, nmf: dict) -> tuple[dict, l
               f"source/flymimic_best_combined.osim and {NMF};\n"
               "ranges from walking IK; muscles placed by homology with foreleg.yaml (ESTIMATES, labelled so).\n"
               "Do not edit by hand: change make_legs.py and rerun it. Units: mm, g, s, rad; forces uN, torques uN*mm.")
-    comments = {k: _wrap(v) for k, v in comments.items()}
+    comments = {k: wrap(v) for k, v in comments.items()}
     write_spec_yaml(spec, out_dir / LEGS[leg]["file"], header=header, comments=comments)
     return spec, warnings
 
@@ -828,10 +811,10 @@ def fly_text() -> str:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--outdir", type=Path, default=HERE, help="where to write the specs (meshes go to outdir/meshes)")
+    ap.add_argument("--outdir", type=Path, default=DROSO, help="where to write the specs (meshes go to outdir/meshes)")
     a = ap.parse_args(argv)
     fore = Foreleg()
-    nmf = json.loads(NMF_JSON.read_text())
+    nmf = json.loads(require(NMF_JSON, "NeuroMechFly's leg table").read_text())
     for leg in LEGS:
         _, warnings = make_leg(leg, a.outdir, fore, nmf)
         for w in warnings:  # the foreleg's muscles are not on these bodies: their being dropped is expected
