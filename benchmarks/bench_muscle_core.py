@@ -4,8 +4,9 @@ Times the rigid-tendon tendon-force evaluation for
   * 15 muscles x 10,000 states, and
   * a batch of 300 parameter sets x 15 muscles x 225 frames,
 plus the full state, the affine (active, passive) split and activation
-integration for the batch.  Uses the 15 muscles of the real fly model when
-available, otherwise similar synthetic parameters.  Run:
+integration for the batch.  Uses the 15 muscles of the paper's fly model, the
+repository's copy (specs/drosophila/source/flymimic_best_combined.osim); stops
+if it is missing.  Run:
     python benchmarks/bench_muscle_core.py
 """
 
@@ -19,21 +20,19 @@ from _timing import best_of  # noqa: E402 (benchmarks/ is the script's folder)
 
 from flycompile.muscle import MuscleParams, force_coefficients, integrate_activation, muscle_state, tendon_force
 
-REAL_MODEL = Path("/work/shared/data/model/flymimic_best_combined.osim")
+REAL_MODEL = Path(__file__).resolve().parent.parent / "specs" / "drosophila" / "source" / "flymimic_best_combined.osim"
 FIELDS = ("max_isometric_force", "optimal_fiber_length", "tendon_slack_length", "max_contraction_velocity",
           "pennation_angle_at_optimal", "fiber_damping", "activation_time_constant",
           "deactivation_time_constant", "minimum_activation")
 
 
 def fly_params() -> MuscleParams:
-    if REAL_MODEL.exists():
-        muscles = list(ET.parse(REAL_MODEL).getroot().iter("Millard2012EquilibriumMuscle"))
-        return MuscleParams(**{k: np.array([float(m.findtext(k)) for m in muscles]) for k in FIELDS})
-    rng = np.random.default_rng(0)
-    return MuscleParams(max_isometric_force=rng.uniform(9, 150, 15), optimal_fiber_length=rng.uniform(0.06, 0.42, 15),
-                        tendon_slack_length=rng.uniform(0.01, 0.17, 15), max_contraction_velocity=rng.uniform(8, 90, 15),
-                        fiber_damping=0.001, activation_time_constant=1e-4, deactivation_time_constant=4e-4,
-                        minimum_activation=1e-4)
+    if not REAL_MODEL.is_file():
+        raise SystemExit(f"the paper's model is missing: {REAL_MODEL} (bundled with the repository; restore it from git)")
+    muscles = list(ET.parse(REAL_MODEL).getroot().iter("Millard2012EquilibriumMuscle"))
+    if not muscles:
+        raise SystemExit(f"{REAL_MODEL}: no Millard2012EquilibriumMuscle")
+    return MuscleParams(**{k: np.array([float(m.findtext(k)) for m in muscles]) for k in FIELDS})
 
 
 def states(p: MuscleParams, shape: tuple[int, ...], rng) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

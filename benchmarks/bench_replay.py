@@ -5,7 +5,7 @@ On the bundled foreleg and the 225-frame walking clip (data/motions/walking.npz,
 * our static optimisation: MuJoCo inverse dynamics + muscle geometry (one pass) + the batched QP
   (flycompile.sim.static_opt), timed without the MJCF compile — on the bundled spec and on the OpenSim
   peer variant (no passive joint properties or armature, as the paper's .osim);
-* OpenSim's StaticOptimization (AnalyzeTool) on ../shared/data/model/flymimic_best_combined.osim
+* OpenSim's StaticOptimization (AnalyzeTool) on specs/drosophila/source/flymimic_best_combined.osim (the paper's .osim)
   with the same coordinates;
 * our forward dynamics: 10 kHz, core actuation (Hill core every physics step), the SO activations as
   excitations (flycompile.experiments.replay.forward_replay);
@@ -32,7 +32,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 FORELEG = ROOT / "specs" / "drosophila" / "foreleg.yaml"
 WALKING = ROOT / "data" / "motions" / "walking.npz"
-OSIM = ROOT.parent / "shared" / "data" / "model" / "flymimic_best_combined.osim"
+OSIM = ROOT / "specs" / "drosophila" / "source" / "flymimic_best_combined.osim"  # the repository's copy
 
 
 def best_of(fn, repeats):
@@ -158,7 +158,10 @@ def main(argv=None):
         except ImportError:
             print("opensim not installed: OpenSim timings skipped")
             args.no_opensim = True
-    if not args.no_opensim and OSIM.is_file():
+    if not args.no_opensim and not OSIM.is_file():
+        raise SystemExit(f"the paper's .osim is missing: {OSIM} (bundled with the repository; restore it from git, "
+                         "or pass --no-opensim)")
+    if not args.no_opensim:
         from flycompile.sim.static_opt import opensim_static_optimization
 
         with tempfile.TemporaryDirectory() as tmp:

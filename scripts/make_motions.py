@@ -43,7 +43,8 @@ GROOM_SEQIKPY = REC / "grooming_seqikpy_220525_aJO_fly001.csv"
 WALK_KP = REC / "walking_df3d_210902_PR_fly1_pose3d.csv"
 OSIM = Path("specs") / "drosophila" / "source" / "flymimic_best_combined.osim"
 
-# active grooming bouts (rows of the 100 Hz recording), from ../shared/data/README.md
+# active grooming bouts (rows of the 100 Hz recording), as the recording's data README gives them (the recordings'
+# copies and their origin: data/recordings/README.md)
 GROOM_BOUTS = [(0, 500), (1500, 2000), (3000, 5000)]
 CTR_YAW = "joint_LFTrochanter_yaw"
 THC_ROLL = "joint_LFCoxa_roll"

@@ -10,7 +10,7 @@ and review the diff before committing.
 
 The foreleg tests use specs/drosophila/foreleg.yaml (skipped with a reason while it is absent; the
 environment variable FLYCOMPILE_TEST_FORELEG may point at another foreleg spec).  The OpenSim oracle
-loads the paper's published model (../shared/data/model/flymimic_best_combined.osim, or
+loads the paper's published model (its bundled copy specs/drosophila/source/flymimic_best_combined.osim, or
 FLYCOMPILE_TEST_OSIM) directly with opensim, so it does not depend on the OpenSim backend.
 """
 
