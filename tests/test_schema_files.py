@@ -1,4 +1,5 @@
-"""Every bundled spec file validates against the committed JSON Schema (what a schema-aware editor checks)."""
+"""Every bundled spec file validates against the committed JSON Schema (what a schema-aware editor checks); the species'
+data files kept beside the specs (literature_roles.yaml) are not specs, and validate as their own format."""
 
 import json
 from pathlib import Path
@@ -6,10 +7,15 @@ from pathlib import Path
 import pytest
 import yaml
 
+from flycompile.spec.literature import FILE_NAME as LITERATURE_ROLES
+from flycompile.spec.literature import load_literature_roles
+
 jsonschema = pytest.importorskip("jsonschema")
 
 ROOT = Path(__file__).resolve().parents[1]
-SPECS = sorted(p for p in (ROOT / "specs").rglob("*.yaml") if p.name != "params.yaml")
+DATA_FILES = ("params.yaml", LITERATURE_ROLES)  # a template's parameters; a species' literature roles
+SPECS = sorted(p for p in (ROOT / "specs").rglob("*.yaml") if p.name not in DATA_FILES)
+ROLE_FILES = sorted((ROOT / "specs").rglob(LITERATURE_ROLES))
 
 
 @pytest.fixture(scope="module")
@@ -20,6 +26,13 @@ def schema():
 @pytest.mark.parametrize("path", SPECS, ids=lambda p: str(p.relative_to(ROOT)))
 def test_bundled_spec_matches_schema(schema, path):
     jsonschema.validate(yaml.safe_load(path.read_text()), schema)
+
+
+def test_species_literature_roles_are_valid():
+    assert ROLE_FILES, "specs/drosophila/literature_roles.yaml is bundled"
+    for path in ROLE_FILES:
+        roles = load_literature_roles(path)
+        assert roles.source and roles.muscles, path
 
 
 def test_schema_rejects_a_spec_without_bodies_or_composition(schema):
