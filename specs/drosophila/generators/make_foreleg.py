@@ -15,9 +15,9 @@ What it does (every step is code, so the spec can be regenerated and diffed):
    the default pose and checks it over the DoF's range (``_positive_checks``);
 4. adds the passive properties of the paper's MuJoCo variants (armature,
    damping, stiffness, per-DoF spring reference);
-5. declares each muscle's literature role (``literature_roles.yaml``: Soler et
-   al. 2004; Azevedo et al. 2024, via the data README) as actions, mapped to a DoF and sign by step 3,
-   and checks each against the model's moment arm (−dL/dq, central differences
+5. declares each muscle's literature role (``literature_roles.yaml``: Soler
+   et al. 2004; Azevedo et al. 2024, via the data README) as actions, mapped to
+   a DoF and sign by step 3, and checks each against the model's moment arm (−dL/dq, central differences
    of :func:`flycompile.kinematics.path_length`) at the default pose, over the
    DoF's range and at 200 random poses; disagreements and sign flips are
    written into the spec (provenance source and comments), never hidden;
