@@ -11,6 +11,7 @@ such file beside it simply has no literature roles.
 from __future__ import annotations
 
 from pathlib import Path
+
 import pydantic
 import yaml
 from pydantic import Field, field_validator
