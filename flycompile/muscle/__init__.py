@@ -3,8 +3,10 @@
 This package owns the OpenSim 4.6 ``Millard2012EquilibriumMuscle`` reproduction
 in rigid-tendon mode (Millard et al. 2013, J Biomech Eng 135(2):021005):
 quintic Bézier curve machinery (:mod:`.bezier`), the four normalised muscle
-curves (:mod:`.curves`) and the muscle mechanics plus activation dynamics
-(:mod:`.millard`).
+curves (:mod:`.curves`), the muscle mechanics plus activation dynamics
+(:mod:`.millard`), and the curves as a fast table with the array tendon force that
+simulation steps with (:mod:`.tabulated`, shared by the numpy actuation and the compiled
+step loop in :mod:`flycompile.sim`).  May import: numpy, plumbing, spec, model.
 """
 
 from flycompile.muscle.bezier import SegmentedQuinticBezier, corner_control_points, scale_curviness

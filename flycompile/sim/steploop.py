@@ -13,10 +13,12 @@ muscle in scalar code in between, reading and writing MjData's own arrays throug
 No Python runs inside a block of steps; measured on the foreleg: ~6.5 µs per physics step, within
 ~0.3 µs of bare ``mj_step`` (``python benchmarks/bench_actuation.py``).
 
-The force is the same rigid-tendon Millard equation as :class:`flycompile.sim.actuation.CoreForce`
+The force is the same rigid-tendon Millard equation as :class:`flycompile.muscle.tabulated.CoreForce`
 (Millard et al. 2013, Sec. 2.4; OpenSim 4.6 ``Millard2012EquilibriumMuscle`` with a rigid tendon),
-with the same tabulated curves (:class:`flycompile.sim.actuation.CurveTable`: bucket lookup, Horner) in the
-same operation order, so it agrees with the numpy kernel to round-off (tests/test_steploop.py).
+with the same tabulated curves (:class:`flycompile.muscle.tabulated.CurveTable`, read through its public
+``lookup``: bucket lookup, Horner) in the same operation order, so it agrees with the numpy kernel to
+round-off (tests/test_steploop.py).  It imports only :mod:`flycompile.muscle.tabulated`, never the
+actuation that calls it.
 
 Falls back cleanly: :func:`available` is False when numba is missing, the ``libmujoco`` shared library
 cannot be found, or ``FLYCOMPILE_JIT=0`` is set (then the numpy path in :mod:`flycompile.sim.actuation` runs;
@@ -37,8 +39,8 @@ import numpy as np
 
 __all__ = ["CoreKernelParams", "addresses", "available", "block_runner"]
 
-_FPE_SHIFT = -2.2  # must equal flycompile.sim.actuation._FPE_SHIFT (checked in CoreKernelParams)
-_FV_SHIFT = -1.1
+from flycompile.muscle.tabulated import FPE_SHIFT as _FPE_SHIFT  # module globals: numba freezes them as constants
+from flycompile.muscle.tabulated import FV_SHIFT as _FV_SHIFT
 
 
 def _env_disabled() -> bool:
@@ -243,21 +245,15 @@ def available() -> bool:
 
 
 class CoreKernelParams:
-    """The per-muscle constants of :class:`flycompile.sim.actuation.CoreForce` packed for the compiled loop, (P, n, 8)."""
+    """The per-muscle constants of a :class:`flycompile.muscle.tabulated.CoreForce` packed for the compiled loop.
+
+    ``prm`` (P, n, 8) (:meth:`~flycompile.muscle.tabulated.CoreForce.packed`); ``table`` the arguments
+    ``first, split, start, coef, inv_w, off, top`` of :func:`run_block` (:attr:`CurveTable.lookup`).
+    """
 
     def __init__(self, kernel):
-        from flycompile.sim import actuation as A
-
-        if (A._FPE_SHIFT, A._FV_SHIFT) != (_FPE_SHIFT, _FV_SHIFT):
-            raise AssertionError("steploop's curve shifts differ from actuation's CurveTable layout")
-        shape = kernel.shape
-        P = 1 if len(shape) == 1 else int(np.prod(shape[:-1]))
-        n = shape[-1]
-        cols = [kernel.f_iso, kernel.l_ts, kernel.inv_lopt, kernel.inv_vel, kernel.beta, kernel.l_min,
-                kernel.h2, kernel.h]
-        self.prm = np.ascontiguousarray(np.stack([np.reshape(c, (P, n)) for c in cols], axis=-1))
-        tb = kernel.table
-        self.table = (tb._first, tb._split, tb._start, tb._coef, float(tb._inv_w), float(tb._off), float(tb._top))
+        self.prm = kernel.packed()
+        self.table = tuple(kernel.table.lookup)
 
 
 def block_runner():
