@@ -48,12 +48,13 @@ from pathlib import Path
 from typing import Optional
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from flycompile.errors import FlycompileError
 from flycompile.experiments.base import Experiment, ExperimentConfig
 from flycompile.io import atomic_write_bytes, atomic_write_text
 from flycompile.paths import ROOT
+from flycompile.sim.settings import SimSettings
 
 MOTIONS = ROOT / "data" / "motions"
 PAPER_POPULATION = {"ThC": 120, "CTr": 40, "FTi": 300}
@@ -75,7 +76,10 @@ def _rw():
     return Ranges()
 
 
-class FitConfig(ExperimentConfig):
+class FitConfig(SimSettings, ExperimentConfig):
+    """The fit's settings; the simulation's (timestep, armature, excitation updates, instability limits) are
+    :class:`~flycompile.sim.settings.SimSettings`' (the same keys as replay's)."""
+
     walking: list[WindowConfig] = Field(default_factory=lambda: [WindowConfig(motion=str(MOTIONS / "walking.npz"))])
     grooming: list[WindowConfig] = Field(default_factory=lambda: [
         WindowConfig(motion=str(MOTIONS / "grooming_bout1.npz"), start_s=0.0, duration_s=0.5)])
@@ -88,14 +92,6 @@ class FitConfig(ExperimentConfig):
     warmup_eta: float = Field(default=30.0, gt=0, description="SBX/PM distribution index in the warm-up stage")
     finetune_eta: float = Field(default=10.0, gt=0, description="SBX/PM distribution index in the fine-tuning stage")
     ranges: dict = Field(default_factory=dict, description="decision-variable ranges (flycompile.fit.params.Ranges)")
-    timestep: float = Field(default=1e-4, gt=0)
-    armature: Optional[float] = Field(
-        default=None, ge=0, description="override every DoF's armature, g·mm² (None: the spec's). The paper's "
-                                        "OpenSim model has none, but 0 is unstable at a 1e-4 s step; 5e-5 is stable "
-                                        "(flycompile.model.passive)")
-    excitation_updates_per_frame: int = Field(default=2, ge=1)
-    max_speed_rad_s: float = Field(default=2000.0, gt=0)
-    max_deviation_rad: float = Field(default=2 * math.pi, gt=0)
     penalty: float = Field(default=1e3, gt=0, description="every objective of a failed candidate")
     still_range_deg: float = Field(
         default=5.0, ge=0, description="a DoF whose reference moves less than this (peak to peak, °) in a window has no "
@@ -108,6 +104,13 @@ class FitConfig(ExperimentConfig):
     replay_fitted: bool = Field(default=True, description="replay the original and fitted models (whole leg)")
     plots: bool = True
     progress: bool = True
+
+    @field_validator("actuation")
+    @classmethod
+    def _core_only(cls, v):
+        if v != "core":
+            raise ValueError("the fit evaluates candidates with the reference core: actuation must be 'core'")
+        return v
 
 
 def _r(x) -> str:
@@ -133,9 +136,7 @@ class Fit(Experiment):
         ranges = Ranges.model_validate(config.ranges)
         spec_model = model  # the fitted spec extends the spec itself, not the run's passive override
         model = override_passive(model, armature=config.armature)
-        settings = EvalSettings(timestep=config.timestep, updates_per_frame=config.excitation_updates_per_frame,
-                                max_speed_rad_s=config.max_speed_rad_s, max_deviation_rad=config.max_deviation_rad,
-                                penalty=config.penalty, still_range_deg=config.still_range_deg)
+        settings = EvalSettings(**dict(config.sim), penalty=config.penalty, still_range_deg=config.still_range_deg)
         walking = [Window(w.motion, w.start_s, w.duration_s) for w in config.walking]
         grooming = [Window(w.motion, w.start_s, w.duration_s) for w in config.grooming]
         seeds = [int(s) for s in rng.integers(0, 2 ** 31 - 1, size=len(config.joints))]
@@ -424,7 +425,7 @@ def _write_specs(model, config, results, outdir: Path, seeds):
 def _replays(model, spec_path: Path, config, outdir: Path) -> dict:
     """Whole-leg replay (ID → SO → FD, all joints free) of the original and the fitted model on each window."""
     from flycompile import load_model
-    from flycompile.experiments.replay import replay, write_outputs
+    from flycompile.experiments.replay import ReplaySettings, replay, write_outputs
     from flycompile.fit.problem import Window, load_window
 
     fitted = load_model(spec_path)  # carries the fit's armature (restated joints) when it ran with one
@@ -434,8 +435,7 @@ def _replays(model, spec_path: Path, config, outdir: Path) -> dict:
         for i, (kind, w) in enumerate(wins):
             tag = f"{phase}_{kind}" + (f"{i}" if sum(k == kind for k, _ in wins) > 1 else "")
             mo = load_window(mdl, Window(w.motion, w.start_s, w.duration_s))
-            r = replay(mdl, mo, timestep=config.timestep, excitation_updates_per_frame=config.excitation_updates_per_frame,
-                       max_speed_rad_s=config.max_speed_rad_s, max_deviation_rad=config.max_deviation_rad)
+            r = replay(mdl, mo, ReplaySettings(**dict(config.sim)))  # the fit's simulation settings, replay's others
             d = outdir / "replay" / tag
             d.mkdir(parents=True, exist_ok=True)
             s = write_outputs(d, mdl, r, plots=config.plots)

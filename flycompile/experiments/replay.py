@@ -51,12 +51,29 @@ from pydantic import Field
 from flycompile.errors import FlycompileError
 from flycompile.experiments.base import Experiment, ExperimentConfig
 from flycompile.io import atomic_write_bytes, atomic_write_text
+from flycompile.sim.settings import SimSettings, updated
 from flycompile.viz.video import VIDEO_DESCRIPTION, VideoSetting
 
 # ----------------------------------------------------------------------------- configuration
 
 
-class ReplayConfig(ExperimentConfig):
+class ReplaySettings(SimSettings):
+    """The pipeline's settings (static optimisation, forward dynamics; :class:`SimSettings` for the simulation)."""
+
+    exponent: float = Field(default=2.0, ge=1.0, description="activation exponent p of the SO cost Σ a^p")
+    passive_muscle_forces: bool = Field(default=True, description="include the Hill core's passive fibre force in SO "
+                                                                  "(OpenSim's SO does not)")
+    reserves: Union[None, float, dict[str, float]] = Field(
+        default=None, description="reserve actuators: optimal torque (µN·mm) for every DoF, or {DoF: torque}")
+    infeasibility_weight: float = Field(default=1e4, gt=0, description="exact-penalty weight on torque deficits")
+    qp_solver: Literal["daqp", "piqp"] = Field(
+        default="daqp", description="the SO QP solver: 'daqp' (dual active set, per frame, warm-started) or 'piqp' "
+                                    "(interior point, the whole batch); the same problem (flycompile.sim.frame_qp)")
+    forward: bool = Field(default=True, description="run forward dynamics after SO")
+    reserves_in_forward: bool = Field(default=True, description="apply SO reserve torques in forward dynamics")
+
+
+class ReplayConfig(ReplaySettings, ExperimentConfig):
     motion: str = Field(description="reference motion file (.npz written by flycompile, or .csv/.npz with a "
                                     ".motion.yaml sidecar or columns named like the DoFs)")
     leg: Optional[str] = Field(default=None, description="replay one leg of a multi-leg model (e.g. fly.yaml): a "
@@ -70,26 +87,6 @@ class ReplayConfig(ExperimentConfig):
     derivatives: Literal["motion", "opensim"] = Field(
         default="motion", description="qd, qdd as the motion file has them ('motion') or recomputed as OpenSim's "
                                       "AnalyzeTool does (natural quintic splines, 'opensim')")
-    exponent: float = Field(default=2.0, ge=1.0, description="activation exponent p of the SO cost Σ a^p")
-    passive_muscle_forces: bool = Field(default=True, description="include the Hill core's passive fibre force in SO "
-                                                                  "(OpenSim's SO does not)")
-    reserves: Union[None, float, dict[str, float]] = Field(
-        default=None, description="reserve actuators: optimal torque (µN·mm) for every DoF, or {DoF: torque}")
-    infeasibility_weight: float = Field(default=1e4, gt=0, description="exact-penalty weight on torque deficits")
-    qp_solver: Literal["daqp", "piqp"] = Field(
-        default="daqp", description="the SO QP solver: 'daqp' (dual active set, per frame, warm-started) or 'piqp' "
-                                    "(interior point, the whole batch); the same problem (flycompile.sim.frame_qp)")
-    forward: bool = Field(default=True, description="run forward dynamics after SO")
-    timestep: float = Field(default=1e-4, gt=0, description="physics timestep, s (1e-4 = 10 kHz)")
-    actuation: Literal["core", "native"] = Field(default="core", description="muscle actuation in forward dynamics")
-    armature: Optional[float] = Field(
-        default=None, ge=0, description="override every DoF's armature, g·mm² (None: the spec's). The paper's "
-                                        "OpenSim model has none, but 0 is unstable at a 1e-4 s step; 5e-5 is stable "
-                                        "(flycompile.model.passive)")
-    excitation_updates_per_frame: int = Field(default=2, ge=1, description="excitation sub-intervals per motion frame")
-    reserves_in_forward: bool = Field(default=True, description="apply SO reserve torques in forward dynamics")
-    max_speed_rad_s: float = Field(default=2000.0, gt=0, description="instability: |qd| above this")
-    max_deviation_rad: float = Field(default=2 * math.pi, gt=0, description="instability: |q - q_ref| above this")
     plots: bool = Field(default=True, description="write PNG plots")
     progress: bool = Field(default=True, description="show a progress bar during forward dynamics")
     video: VideoSetting = Field(default=False, description=VIDEO_DESCRIPTION)
@@ -110,102 +107,49 @@ class ForwardResult:
     steps_per_second: float = field(default=0.0)
 
 
-def forward_replay(model, mjmodel, motion, activations, *, reserve_torque=None, actuation: str = "core",
-                   updates_per_frame: int = 2, max_speed_rad_s: float = 2000.0,
-                   max_deviation_rad: float = 2 * math.pi, progress: bool = False) -> ForwardResult:
+def forward_replay(model, mjmodel, motion, activations, *, reserve_torque=None, settings: SimSettings | None = None,
+                   progress: bool = False, **overrides) -> ForwardResult:
     """Open-loop forward dynamics of `model` driven by per-frame `activations` (T, M) used as excitations.
 
-    `mjmodel` must be compiled for `actuation` (:func:`flycompile.sim.actuation.compile_for`).  The state
-    starts at the motion's frame 0 (q, qd) with the activation state at ``activations[0]``.  See the
-    module docstring for the interpolation and the instability checks.
+    `mjmodel` must be compiled for ``settings.actuation`` (:func:`flycompile.sim.actuation.compile_for`).
+    The state starts at the motion's frame 0 (q, qd) with the activation state at ``activations[0]``.  The
+    loop, its excitation plan and its instability checks are :func:`flycompile.sim.forward.simulate`.
+    ``overrides``: :class:`SimSettings` fields by name (``updates_per_frame`` is accepted for
+    ``excitation_updates_per_frame``).
     """
     import mujoco
 
     from flycompile.sim.actuation import make_actuation
+    from flycompile.sim.forward import simulate
     from flycompile.sim.mjmodel import dof_indices, qpos_indices
 
-    t = np.asarray(motion.t)
-    T, D = motion.q.shape
+    s = updated(settings if settings is not None else SimSettings(), overrides,
+                aliases={"updates_per_frame": "excitation_updates_per_frame"}, what="forward_replay")
+    T = len(motion.t)
     a_in = np.asarray(activations, dtype=float)
     if a_in.shape != (T, len(model.muscles)):
         raise FlycompileError(f"forward replay: activations have shape {a_in.shape}, expected {(T, len(model.muscles))}")
     m = mjmodel
-    dt = float(m.opt.timestep)
-    act = make_actuation(model, m, actuation)
+    act = make_actuation(model, m, s.actuation)
     d = mujoco.MjData(m)
     qa = np.array(qpos_indices(m, model.dof_names))
     va = np.array(dof_indices(m, model.dof_names))
     d.qpos[:] = m.qpos0
     d.qpos[qa] = motion.q[0]
     d.qvel[va] = motion.qd[0]
-    # activation state: the core keeps it in the actuation object, native MuJoCo muscles in d.act
-    act_adr = None if actuation == "core" else np.asarray(m.actuator_actadr[act.actuator_ids], dtype=int)
-    if actuation == "core":
-        act.reset(a_in[0])
-    else:
-        d.act[act_adr] = a_in[0]
+    act.reset(a_in[0], d)  # the core keeps its activation state itself, native MuJoCo muscles in d.act
     mujoco.mj_forward(m, d)
     res = None if reserve_torque is None else np.asarray(reserve_torque, dtype=float)
-    q_out = np.empty((T, D))
-    qd_out = np.empty((T, D))
-    a_out = np.empty_like(a_in)
-    q_out[0], qd_out[0] = d.qpos[qa], d.qvel[va]
-    a_out[0] = act.activation[0] if actuation == "core" else d.act[act_adr]
-    bad_acc = int(mujoco.mjtWarning.mjWARN_BADQACC)
-    instability = None
-    steps = 0
-    k_done = 0
-    it = range(T - 1)
-    if progress:
-        from tqdm import tqdm
-
-        it = tqdm(it, desc="forward dynamics", unit="frame", leave=False)
-    t0 = time.perf_counter()
-    # sub-interval step counts and midpoint weights, computed once per distinct frame length
-    plans: dict[int, list] = {}
-    n_frame = np.rint(np.diff(t) / dt).astype(int)
-    if np.any(n_frame < 1):
-        k = int(np.argmax(n_frame < 1))
-        raise FlycompileError(f"forward replay: frame interval {t[k + 1] - t[k]!r} s is shorter than the "
-                              f"timestep {dt!r} s")
-    for n_total in set(n_frame.tolist()):
-        cuts = np.linspace(0, n_total, updates_per_frame + 1).round().astype(int)
-        plans[n_total] = [(int(cuts[j + 1] - cuts[j]), 0.5 * (cuts[j] + cuts[j + 1]) / n_total)
-                          for j in range(updates_per_frame) if cuts[j + 1] > cuts[j]]
-    ref_q = motion.q
-    for k in it:
-        for n, w in plans[int(n_frame[k])]:
-            u = (1.0 - w) * a_in[k] + w * a_in[k + 1]  # the linear interpolation at the sub-interval midpoint
-            if res is not None:
-                d.qfrc_applied[va] = (1.0 - w) * res[k] + w * res[k + 1]
-            act.step(d, u, n)
-            steps += n
-        q, qd = d.qpos[qa], d.qvel[va]
-        reason = None
-        if d.warning[bad_acc].number > 0 or not (np.all(np.isfinite(q)) and np.all(np.isfinite(qd))):
-            bad = np.flatnonzero(~np.isfinite(q) | ~np.isfinite(qd))
-            reason, j = "non-finite state (NaN/Inf or MuJoCo bad-acceleration warning)", int(bad[0]) if len(bad) else \
-                int(np.argmax(np.abs(qd)))
-        else:
-            spd = np.abs(qd)
-            dev = np.abs(q - ref_q[k + 1])
-            if spd.max() > max_speed_rad_s:
-                j = int(np.argmax(spd))
-                reason = f"runaway speed |qd| = {float(spd[j]):.4g} rad/s > {max_speed_rad_s:g}"
-            elif dev.max() > max_deviation_rad:
-                j = int(np.argmax(dev))
-                reason = f"runaway angle |q - q_ref| = {float(dev[j]):.4g} rad > {max_deviation_rad:g}"
-        if reason is not None:
-            instability = {"time_s": float(t[k + 1]), "frame": int(k + 1), "dof": model.dof_names[j], "reason": reason,
-                           "last_good_time_s": float(t[k])}
-            break
-        q_out[k + 1], qd_out[k + 1] = q, qd
-        a_out[k + 1] = act.activation[0] if actuation == "core" else d.act[act_adr]
-        k_done = k + 1
-    seconds = time.perf_counter() - t0
-    K = k_done + 1
-    return ForwardResult(t=t[:K].copy(), q=q_out[:K], qd=qd_out[:K], activation=a_out[:K], instability=instability,
-                         steps=steps, seconds=seconds, steps_per_second=steps / seconds if seconds > 0 else 0.0)
+    run = simulate(act, [d], motion.t, a_in[None], s, qpos=qa, qvel=va, q_ref=motion.q, applied=res, applied_dofs=va,
+                   progress=progress, what="forward replay")
+    K = int(run.frames[0])
+    ins = run.instability[0]
+    instability = None if ins is None else {"time_s": ins.time_s, "frame": ins.frame, "dof": model.dof_names[ins.dof],
+                                            "reason": ins.describe(), "last_good_time_s": ins.last_good_time_s}
+    seconds = run.seconds
+    return ForwardResult(t=np.asarray(motion.t)[:K].copy(), q=run.q[0, :K], qd=run.qd[0, :K],
+                         activation=run.activation[0, :K], instability=instability, steps=run.steps, seconds=seconds,
+                         steps_per_second=run.steps / seconds if seconds > 0 else 0.0)
 
 
 def tracking_metrics(q_ref, q_sim, dof_names) -> dict:
@@ -236,36 +180,36 @@ class ReplayOutput:
     timings: dict
 
 
-def replay(model, motion, *, mjmodel=None, exponent: float = 2.0, passive_muscle_forces: bool = True,
-           reserves=None, infeasibility_weight: float = 1e4, qp_solver: str = "daqp", forward: bool = True,
-           actuation: str = "core",
-           timestep: float = 1e-4, excitation_updates_per_frame: int = 2, reserves_in_forward: bool = True,
-           max_speed_rad_s: float = 2000.0, max_deviation_rad: float = 2 * math.pi,
-           progress: bool = False) -> ReplayOutput:
-    """The whole pipeline on a Motion (in the Model's DoF order); ``mjmodel`` compiled for `actuation`."""
+def replay(model, motion, settings: ReplaySettings | None = None, *, mjmodel=None, progress: bool = False,
+           **overrides) -> ReplayOutput:
+    """The whole pipeline on a Motion (in the Model's DoF order); ``mjmodel`` compiled for ``settings.actuation``.
+
+    ``settings``: a :class:`ReplaySettings` (a :class:`ReplayConfig` is one); ``overrides``: its fields by name.
+    (``armature`` is not applied here: the Model carries it, :func:`flycompile.model.passive.override_passive`.)
+    """
     from flycompile.plugins import CompileOptions
     from flycompile.sim.actuation import compile_for
     from flycompile.sim.dynamics import inverse_dynamics
     from flycompile.sim.static_opt import static_optimization
 
+    s = updated(settings if settings is not None else ReplaySettings(), overrides, what="replay")
     timings = {}
     if mjmodel is None:
         t0 = time.perf_counter()
-        mjmodel = compile_for(model, actuation, options=CompileOptions(timestep=timestep))
+        mjmodel = compile_for(model, s.actuation, options=CompileOptions(timestep=s.timestep))
         timings["compile_s"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     inv = inverse_dynamics(model, motion, mjmodel=mjmodel)
     t1 = time.perf_counter()
-    so = static_optimization(model, motion, inv, exponent=exponent, passive_muscle_forces=passive_muscle_forces,
-                             reserves=reserves, infeasibility_weight=infeasibility_weight, solver=qp_solver)
+    so = static_optimization(model, motion, inv, exponent=s.exponent, passive_muscle_forces=s.passive_muscle_forces,
+                             reserves=s.reserves, infeasibility_weight=s.infeasibility_weight, solver=s.qp_solver)
     t2 = time.perf_counter()
     timings.update({"inverse_dynamics_s": t1 - t0, "static_optimization_s": t2 - t1, "id_plus_so_s": t2 - t0})
     fwd = metrics = None
-    if forward:
-        res = so.reserve_torque if (reserves_in_forward and np.any(so.reserve_torque)) else None
-        fwd = forward_replay(model, mjmodel, motion, so.activations, reserve_torque=res, actuation=actuation,
-                             updates_per_frame=excitation_updates_per_frame, max_speed_rad_s=max_speed_rad_s,
-                             max_deviation_rad=max_deviation_rad, progress=progress)
+    if s.forward:
+        res = so.reserve_torque if (s.reserves_in_forward and np.any(so.reserve_torque)) else None
+        fwd = forward_replay(model, mjmodel, motion, so.activations, reserve_torque=res, settings=s.sim,
+                             progress=progress)
         timings["forward_dynamics_s"] = fwd.seconds
         K = len(fwd.t)
         good = np.asarray(motion.mask[:K], dtype=bool)  # masked (bad) reference samples are not scored
@@ -498,12 +442,7 @@ class Replay(Experiment):
             n_bad = int((~mo.mask).sum())
         else:
             n_bad = 0
-        out = replay(model, mo, exponent=config.exponent, passive_muscle_forces=config.passive_muscle_forces,
-                     reserves=config.reserves, infeasibility_weight=config.infeasibility_weight,
-                     qp_solver=config.qp_solver, forward=config.forward, actuation=config.actuation, timestep=config.timestep,
-                     excitation_updates_per_frame=config.excitation_updates_per_frame,
-                     reserves_in_forward=config.reserves_in_forward, max_speed_rad_s=config.max_speed_rad_s,
-                     max_deviation_rad=config.max_deviation_rad, progress=config.progress)
+        out = replay(model, mo, config, progress=config.progress)
         summary = write_outputs(outdir, model, out, plots=config.plots)
         summary["motion"]["bad_samples_in_motion"] = n_bad
         if config.leg:

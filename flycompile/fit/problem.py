@@ -19,7 +19,7 @@ One :class:`JointEvaluator` per joint (muscle ``group``: ThC, CTr, FTi) evaluate
    exactly, since a joint's muscles have no moment arm about another joint's DoFs — for all P × T frames
    by the same solver (:mod:`flycompile.sim.frame_qp`: DAQP per frame, warm-started along each candidate's
    motion).  Tests check it against :func:`~flycompile.sim.static_opt.static_optimization`.
-3. **Forward dynamics**, the protocol of :func:`flycompile.experiments.replay.forward_replay` (10 kHz,
+3. **Forward dynamics**, the loop of :func:`flycompile.sim.forward.simulate` that replay runs too (10 kHz,
    SO activations as excitations interpolated at sub-interval midpoints, the reference Hill core each
    physics step, ``mj_step1`` → core force → ``ctrl = −F`` → ``mj_step2``), all candidates in
    lockstep, each with its own ``MjModel`` copy (``site_pos`` of its moved points) and its own row of
@@ -55,9 +55,11 @@ from dataclasses import dataclass, field
 from typing import Optional
 
 import numpy as np
+from pydantic import field_validator
 
 from flycompile.errors import FlycompileError
 from flycompile.fit.params import ParamSpace, Ranges
+from flycompile.sim.settings import SimSettings
 
 # ----------------------------------------------------------------------------- reference data
 
@@ -168,15 +170,23 @@ def static_opt_batch(params, L, V, R, tau_net, *, weight: float = 1e4, solver: s
 # ----------------------------------------------------------------------------- the evaluator
 
 
-@dataclass(frozen=True)
-class EvalSettings:
-    timestep: float = 1e-4
-    updates_per_frame: int = 2
-    max_speed_rad_s: float = 2000.0
-    max_deviation_rad: float = 2 * math.pi
+class EvalSettings(SimSettings):
+    """The simulation settings (:class:`~flycompile.sim.settings.SimSettings`) and the scoring of a candidate."""
+
     penalty: float = 1e3
     infeasibility_weight: float = 1e4
     still_range_deg: float = 5.0  # a DoF moving less in a window has no 1 − r term from it (window_objectives)
+
+    @property
+    def updates_per_frame(self) -> int:  # the name before SimSettings
+        return self.excitation_updates_per_frame
+
+    @field_validator("actuation")
+    @classmethod
+    def _core_only(cls, v):
+        if v != "core":
+            raise ValueError("the fit evaluates candidates with the reference core: actuation must be 'core'")
+        return v
 
 
 @dataclass
@@ -197,7 +207,7 @@ class JointEvaluator:
         import mujoco
 
         from flycompile.plugins import CompileOptions
-        from flycompile.sim.actuation import CoreForce, compile_for  # noqa: F401  (CoreForce used in forward)
+        from flycompile.sim.actuation import compile_for
         from flycompile.sim.dynamics import inverse_dynamics
         from flycompile.sim.mjmodel import dof_indices, qpos_indices
 
@@ -312,24 +322,26 @@ class JointEvaluator:
         return out
 
     def _forward(self, X, params, ref: _Ref, activations):
-        """Lockstep FD of P candidates on one window; returns q (P, T, Dj) (NaN after failure), failure reasons."""
+        """Lockstep FD of P candidates on one window; returns q (P, T, Dj) (NaN after failure), failure reasons.
+
+        Each candidate steps its own ``MjModel`` copy (its moved path points) with its own row of core
+        parameters; the joint's own DoFs are simulated and checked, the others follow the reference with
+        their inverse-dynamics torque applied (the loop: :func:`flycompile.sim.forward.simulate`).
+        """
         import mujoco
 
-        from flycompile.muscle import activation_step
-        from flycompile.sim import steploop
-        from flycompile.sim.actuation import CoreForce, CurveTable
+        from flycompile.muscle.tabulated import CurveTable
+        from flycompile.sim.actuation import CoreActuation
+        from flycompile.sim.forward import simulate
 
-        s = self.settings
         X = np.atleast_2d(X)
         P = len(X)
         m0 = self.mj
-        n = len(self.muscle_names)
         off = self.space.offsets(X)
         models, datas = [], []
         mo = ref.motion
         qa, va = self.qa, self.va
-        jq = qa[list(self.dofs)]
-        oq, ov = qa[list(self.other)], va[list(self.other)]
+        own, other = list(self.dofs), list(self.other)
         for p in range(P):
             mm = copy.copy(m0)
             for (i, k), o in off.items():
@@ -344,96 +356,14 @@ class JointEvaluator:
             datas.append(dd)
         if self._table is None:
             self._table = CurveTable()
-        kernel = CoreForce(params, (P, n), table=self._table)
-        act = np.clip(activations[:, 0, :], params.minimum_activation, 1.0)
-        Lb, Vb, Fb = np.empty((P, n)), np.empty((P, n)), np.empty((P, n))
-        negF = np.empty((P, n))
-        views = [(mm, dd, dd.ten_length[:n], dd.ten_velocity[:n], dd.ctrl[:n], Lb[p], Vb[p], negF[p])
-                 for p, (mm, dd) in enumerate(zip(models, datas))]
-        jit = steploop.block_runner()
-        if jit is not None:
-            jit_run, jit_act = jit
-            packed = steploop.CoreKernelParams(kernel)
-            prm, table = packed.prm, packed.table
-            adr = steploop.addresses(datas, models)
-            ids = np.arange(n, dtype=np.intp)  # the fit's compiled model: muscle i is tendon i and actuator i
-            shp = (P, n)
-            tau_a, tau_d, a_min = (np.ascontiguousarray(np.broadcast_to(np.asarray(x, dtype=float), shp)) for x in
-                                   (params.activation_time_constant, params.deactivation_time_constant,
-                                    params.minimum_activation))
-        T = mo.n_frames
-        q_out = np.full((P, T, len(self.dofs)), np.nan)
-        q_out[:, 0] = mo.q[0, list(self.dofs)]
-        reasons = [None] * P
-        alive = list(range(P))
-        dt = float(m0.opt.timestep)
-        t = np.asarray(mo.t)
-        n_frame = np.rint(np.diff(t) / dt).astype(int)
-        bad_acc = int(mujoco.mjtWarning.mjWARN_BADQACC)
-        tau = ref.tau_net
-        step1, step2 = mujoco.mj_step1, mujoco.mj_step2
-        ref_q = mo.q[:, list(self.dofs)]
-        for k in range(T - 1):
-            if not alive:
-                break
-            for p in alive:  # the other joints follow the reference (module docstring, joint isolation)
-                dd = datas[p]
-                dd.qpos[oq] = mo.q[k, list(self.other)]
-                dd.qvel[ov] = mo.qd[k, list(self.other)]
-            nt = int(n_frame[k])
-            cuts = np.linspace(0, nt, s.updates_per_frame + 1).round().astype(int)
-            for j in range(s.updates_per_frame):
-                ns = int(cuts[j + 1] - cuts[j])
-                if ns <= 0:
-                    continue
-                w = 0.5 * (cuts[j] + cuts[j + 1]) / nt
-                u = (1.0 - w) * activations[:, k] + w * activations[:, k + 1]
-                tq = ((1.0 - w) * tau[k] + w * tau[k + 1])[list(self.other)]
-                for p in alive:
-                    datas[p].qfrc_applied[ov] = tq
-                if jit is not None:  # the compiled loop (flycompile.sim.steploop): same equations, no Python per step
-                    al = np.array(alive, dtype=np.intp)
-                    a0 = np.ascontiguousarray(act[al])
-                    ends = np.empty((ns, len(al), n))
-                    jit_act(a0, np.ascontiguousarray(u[al]), tau_a[al], tau_d[al], a_min[al], dt, ends)
-                    jit_run(adr[0][al], adr[1][al], adr[2][al], adr[3][al], adr[4][al], ids, ids, prm[al], a0, ends,
-                            np.empty((len(al), n)), *table)
-                    act[al] = ends[-1]
-                    continue
-                ends = activation_step(params, act[None], u[None], dt * np.arange(1, ns + 1, dtype=float)[:, None, None])
-                a = act
-                live = [views[p] for p in alive]
-                for st in range(ns):
-                    for mm, dd, lv, vv, _, Lr, Vr, _ in live:
-                        step1(mm, dd)
-                        np.copyto(Lr, lv)
-                        np.copyto(Vr, vv)
-                    kernel(Lb, Vb, a, Fb)
-                    np.negative(Fb, out=negF)
-                    for mm, dd, _, _, cv, _, _, nr in live:
-                        np.copyto(cv, nr)
-                        step2(mm, dd)
-                    a = ends[st]
-                act = np.array(a)
-            still = []
-            for p in alive:
-                dd = datas[p]
-                q = dd.qpos[jq]
-                qd = dd.qvel[va[list(self.dofs)]]
-                reason = None
-                if dd.warning[bad_acc].number > 0 or not (np.all(np.isfinite(q)) and np.all(np.isfinite(qd))):
-                    reason = "non-finite state (NaN/Inf or MuJoCo bad-acceleration warning)"
-                elif np.max(np.abs(qd)) > s.max_speed_rad_s:
-                    reason = f"runaway speed |qd| = {float(np.max(np.abs(qd))):.4g} rad/s"
-                elif np.max(np.abs(q - ref_q[k + 1])) > s.max_deviation_rad:
-                    reason = f"runaway angle |q - q_ref| = {float(np.max(np.abs(q - ref_q[k + 1]))):.4g} rad"
-                if reason is not None:
-                    reasons[p] = f"{ref.kind} t = {float(t[k + 1]):.4f} s: {reason}"
-                    continue
-                q_out[p, k + 1] = q
-                still.append(p)
-            alive = still
-        return q_out, reasons
+        act = CoreActuation(self.sub, m0, batch=P, mjmodels=models, params=params, table=self._table)
+        act.reset(activations[:, 0, :])
+        run = simulate(act, datas, mo.t, activations, self.settings, qpos=qa[own], qvel=va[own], q_ref=mo.q[:, own],
+                       applied=ref.tau_net[:, other], applied_dofs=va[other],
+                       prescribed=(mo.q[:, other], mo.qd[:, other], qa[other], va[other]), what="fit")
+        reasons = [None if ins is None else f"{ref.kind} t = {ins.time_s:.4f} s: {ins.reason}"
+                   for ins in run.instability]
+        return run.q, reasons
 
     # ---------------------------------------------------------------- the whole evaluation
 

@@ -137,16 +137,27 @@ def _as_datas(data, batch: int) -> list:
 
 
 class _Actuation:
-    """Shared bookkeeping: muscle -> tendon / actuator ids, batch of MjData."""
+    """Shared bookkeeping: muscle -> tendon / actuator ids, batch of MjData.
+
+    ``mjmodels`` (optional, one per batch member): copies of `mjmodel` that differ only in numbers (e.g. a
+    fit candidate's moved path points, ``site_pos``), each stepping its own MjData; `mjmodel` is the one
+    checked and named.  Without it every MjData steps with `mjmodel`.
+    """
 
     mode = ""
 
-    def __init__(self, model, mjmodel, *, batch: int = 1):
+    def __init__(self, model, mjmodel, *, batch: int = 1, mjmodels=None):
         import mujoco
 
         if batch < 1:
             raise FlycompileError(f"batch must be >= 1, got {batch}")
         self.model, self.mjmodel, self.batch = model, mjmodel, int(batch)
+        self.mjmodels = (mjmodel,) * self.batch if mjmodels is None else tuple(mjmodels)
+        if len(self.mjmodels) != self.batch:
+            raise FlycompileError(f"{len(self.mjmodels)} MjModel for a batch of {self.batch}")
+        for mm in self.mjmodels:
+            if (mm.nq, mm.nv, mm.nu, mm.ntendon) != (mjmodel.nq, mjmodel.nv, mjmodel.nu, mjmodel.ntendon):
+                raise FlycompileError("every MjModel of a batch must be a copy of the checked one (same sizes)")
         self.names = tuple(model.muscle_names)
         self.n = len(self.names)
         self.tendon_ids = _name_ids(mjmodel, mujoco.mjtObj.mjOBJ_TENDON, self.names, "tendon")
@@ -158,6 +169,10 @@ class _Actuation:
         ident = np.arange(self.n)
         self._ten_identity = np.array_equal(self.tendon_ids, ident)
         self._act_identity = np.array_equal(self.actuator_ids, ident)
+
+    def _active(self, active) -> list:
+        """Indices of the batch members to step (default: all)."""
+        return list(range(self.batch)) if active is None else [int(i) for i in active]
 
     def _excitation(self, excitation) -> np.ndarray:
         u = np.asarray(excitation, dtype=float)
@@ -173,25 +188,37 @@ class NativeActuation(_Actuation):
 
     mode = "native"
 
-    def __init__(self, model, mjmodel, *, batch: int = 1):
+    def __init__(self, model, mjmodel, *, batch: int = 1, mjmodels=None):
         import mujoco
 
-        super().__init__(model, mjmodel, batch=batch)
+        super().__init__(model, mjmodel, batch=batch, mjmodels=mjmodels)
+        self.act_adr = np.asarray(mjmodel.actuator_actadr[self.actuator_ids], dtype=int)  # activation state in d.act
         bad = [n for n, a in zip(self.names, self.actuator_ids)
                if mjmodel.actuator_gaintype[a] != mujoco.mjtGain.mjGAIN_MUSCLE]
         if bad:
             raise FlycompileError(f"native actuation needs MuJoCo <muscle> actuators; '{bad[0]}' is not one "
                                   "(compile with CompileOptions(extra={'actuation': 'native'}), the default)")
 
-    def step(self, data, excitation, nstep: int = 1) -> None:
-        """Hold ``excitation`` (n,) or (B, n) as ctrl for ``nstep`` physics steps of every MjData."""
+    def step(self, data, excitation, nstep: int = 1, *, active=None) -> None:
+        """Hold ``excitation`` (n,) or (B, n) as ctrl for ``nstep`` physics steps of every MjData (or of ``active``)."""
         import mujoco
 
         u = self._excitation(excitation)
-        m = self.mjmodel
-        for i, d in enumerate(_as_datas(data, self.batch)):
+        datas = _as_datas(data, self.batch)
+        for i in self._active(active):
+            d = datas[i]
             d.ctrl[self.actuator_ids] = u[i]
-            mujoco.mj_step(m, d, nstep=int(nstep))
+            mujoco.mj_step(self.mjmodels[i], d, nstep=int(nstep))
+
+    def reset(self, activation, data) -> None:
+        """Set MuJoCo's activation state ``d.act`` of every MjData to ``activation`` (n,) or (B, n) (not clamped)."""
+        a = np.broadcast_to(np.asarray(activation, dtype=float), (self.batch, self.n))
+        for i, d in enumerate(_as_datas(data, self.batch)):
+            d.act[self.act_adr] = a[i]
+
+    def activations(self, data) -> np.ndarray:
+        """The activation state (B, n) of every MjData."""
+        return np.stack([d.act[self.act_adr] for d in _as_datas(data, self.batch)])
 
 
 class CoreActuation(_Actuation):
@@ -199,15 +226,19 @@ class CoreActuation(_Actuation):
 
     ``batch`` MjData instances of one MjModel step in lockstep; the force evaluation is vectorised
     over the batch.  State kept here (not in MjData): :attr:`activation` (B, n); :attr:`force` (B, n)
-    holds the tendon tensions (uN) applied during the last physics step.
+    holds the tendon tensions (uN) applied during the last physics step.  ``params`` (optional): the
+    muscles' :class:`~flycompile.muscle.MuscleParams` with fields broadcastable to (B, n), e.g. one row per
+    fit candidate (default: the Model's, :func:`core_params`); ``table``: a prebuilt
+    :class:`~flycompile.muscle.tabulated.CurveTable` of `curves` to share.
     """
 
     mode = "core"
 
-    def __init__(self, model, mjmodel, *, batch: int = 1, curves: MillardCurves = DEFAULT_CURVES):
+    def __init__(self, model, mjmodel, *, batch: int = 1, curves: MillardCurves = DEFAULT_CURVES, mjmodels=None,
+                 params: MuscleParams | None = None, table: CurveTable | None = None):
         import mujoco
 
-        super().__init__(model, mjmodel, batch=batch)
+        super().__init__(model, mjmodel, batch=batch, mjmodels=mjmodels)
         m = mjmodel
         for name, a in zip(self.names, self.actuator_ids):
             ok = (m.actuator_gaintype[a] == mujoco.mjtGain.mjGAIN_FIXED and m.actuator_gainprm[a, 0] == 1.0
@@ -225,10 +256,10 @@ class CoreActuation(_Actuation):
         if m.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4:
             raise FlycompileError("core actuation closes the loop between mj_step1 and mj_step2, which is exact "
                                   "for the Euler and implicit integrators only, not RK4")
-        self.params = core_params(model, self.names)
+        self.params = core_params(model, self.names) if params is None else params
         self.dt = float(m.opt.timestep)
         shape = (self.batch, self.n)
-        self.kernel = CoreForce(self.params, shape, curves=curves)
+        self.kernel = CoreForce(self.params, shape, curves=curves, table=table)
         self.activation = np.empty(shape)
         self.force = np.zeros(shape)
         self._neg = np.empty(shape)
@@ -241,8 +272,11 @@ class CoreActuation(_Actuation):
         self._ends_buf = np.empty((_CHUNK_STEPS, self.batch, self.n))
         self.reset()
 
-    def reset(self, activation=None) -> None:
-        """Set the activation state (default: each muscle's minimum activation), clamped to [a_min, 1]."""
+    def reset(self, activation=None, data=None) -> None:
+        """Set the activation state (default: each muscle's minimum activation), clamped to [a_min, 1].
+
+        (``data`` is accepted for the same call as :meth:`NativeActuation.reset`; the core keeps its state here.)
+        """
         a = self.params.minimum_activation if activation is None else np.asarray(activation, dtype=float)
         self.activation[:] = np.clip(np.broadcast_to(a, self.activation.shape), self.params.minimum_activation, 1.0)
 
@@ -253,6 +287,10 @@ class CoreActuation(_Actuation):
         V = np.broadcast_to(velocity, self.activation.shape)
         return self.kernel(L, V, a, np.empty(self.activation.shape)).copy()
 
+    def activations(self, data=None) -> np.ndarray:
+        """The activation state (B, n) (a copy)."""
+        return self.activation.copy()
+
     def _data_views(self, d):
         """Cached numpy views of one MjData's tendon lengths/velocities and ctrl (valid for the MjData's life)."""
         v = self._views.get(id(d))
@@ -261,11 +299,15 @@ class CoreActuation(_Actuation):
             self._views[id(d)] = v
         return v
 
-    def step(self, data, excitation, nstep: int = 1) -> None:
+    def step(self, data, excitation, nstep: int = 1, *, active=None) -> None:
         """Advance every MjData by ``nstep`` physics steps with ``excitation`` (n,) or (B, n) held constant.
 
         Per physics step and MjData: ``mj_step1`` -> core force from ``ten_length``, ``ten_velocity`` and the
-        activation at the start of the step -> ``ctrl = -force`` -> ``mj_step2``.
+        activation at the start of the step -> ``ctrl = -force`` -> ``mj_step2``.  ``active`` (indices into
+        the batch): step only those MjData (e.g. the candidates of a fit that have not failed); the others
+        keep their state.  The numpy path evaluates the activation and the force for the whole batch and
+        uses the active rows (so a member's numbers do not depend on which others are active); the compiled
+        path computes the active rows only (per element: the same numbers).
         """
         import mujoco
 
@@ -274,22 +316,29 @@ class CoreActuation(_Actuation):
             raise FlycompileError(f"nstep must be >= 0, got {nstep}")
         datas = _as_datas(data, self.batch)
         u = self._excitation(excitation)
+        sel = None if active is None else self._active(active)
+        if sel is not None and len(sel) == self.batch and sel == list(range(self.batch)):
+            sel = None
         views = [self._data_views(d) for d in datas]
         if len(self._views) > 4 * self.batch:  # forget MjData that were replaced
             keep = {id(d) for d in datas}
             self._views = {k: v for k, v in self._views.items() if k in keep}
-        m, kernel, F, neg, n = self.mjmodel, self.kernel, self.force, self._neg, self.n
+        kernel, F, neg, n = self.kernel, self.force, self._neg, self.n
         run = self._compiled_loop()
         if run is not None:
-            self._step_compiled(run, datas, u, nstep)
+            self._step_compiled(run, datas, u, nstep, sel)
             return
         step1, step2 = mujoco.mj_step1, mujoco.mj_step2
-        direct = self.batch == 1 and self._ten_identity and self._act_identity
+        direct = self.batch == 1 and sel is None and self._ten_identity and self._act_identity
         if direct:  # the kernel reads MjData's arrays and writes its ctrl in place: no copies
             _, lv, vv, cv = views[0]
             d0, L, V, C = datas[0], lv[:n].reshape(1, n), vv[:n].reshape(1, n), cv[:n].reshape(1, n)
+            m = self.mjmodels[0]
         else:
-            L, V, rows = self._L, self._V, self._rows
+            L, V = self._L, self._V
+            idx = range(self.batch) if sel is None else sel
+            # (model, MjData views, work rows) of the members that step
+            live = [(self.mjmodels[i], views[i], self._rows[i]) for i in idx]
         done = 0
         while done < nstep:
             k_chunk = min(_CHUNK_STEPS, nstep - done)
@@ -306,8 +355,8 @@ class CoreActuation(_Actuation):
                     a = ends[k]
             else:
                 for k in range(k_chunk):
-                    for (d, lv, vv, _), (Lr, Vr, _) in zip(views, rows):
-                        step1(m, d)
+                    for mi, (d, lv, vv, _), (Lr, Vr, _) in live:
+                        step1(mi, d)
                         if self._ten_identity:
                             np.copyto(Lr, lv[:n])
                             np.copyto(Vr, vv[:n])
@@ -316,12 +365,12 @@ class CoreActuation(_Actuation):
                             Vr[:] = vv[self.tendon_ids]
                     kernel(L, V, a, F)
                     np.negative(F, out=neg)  # MuJoCo: a negative actuator force on a tendon shortens it
-                    for (d, _, _, cv), (_, _, nr) in zip(views, rows):
+                    for mi, (d, _, _, cv), (_, _, nr) in live:
                         if self._act_identity:
                             np.copyto(cv[:n], nr)
                         else:
                             cv[self.actuator_ids] = nr
-                        step2(m, d)
+                        step2(mi, d)
                     a = ends[k]
             self.activation[:] = a
             done += k_chunk
@@ -338,7 +387,7 @@ class CoreActuation(_Actuation):
             self._jit = (steploop.block_runner(), packed.prm, packed.table)
         return self._jit
 
-    def _step_compiled(self, run, datas, u, nstep: int) -> None:
+    def _step_compiled(self, run, datas, u, nstep: int, sel=None) -> None:
         from flycompile.sim.steploop import addresses
 
         (fn, act_ends), prm, table = run
@@ -353,13 +402,24 @@ class CoreActuation(_Actuation):
         # MjData keep their buffers for life: cache their addresses per batch, holding the MjData themselves
         # (not their ids, which Python may reuse for a new object once an old one is freed)
         if len(held) != len(datas) or any(a is not b for a, b in zip(held, datas)):
-            self._jit_adr = (tuple(datas), addresses(datas, [self.mjmodel] * len(datas)))
+            self._jit_adr = (tuple(datas), addresses(datas, self.mjmodels))
         mp, dp, ten, vel, ctrl = self._jit_adr[1]
+        if sel is None:
+            act, force, shape = self.activation, self.force, self.activation.shape
+        else:  # the active rows only: the loop is per element, so their numbers are those of the whole batch
+            al = np.asarray(sel, dtype=np.intp)
+            mp, dp, ten, vel, ctrl, prm = mp[al], dp[al], ten[al], vel[al], ctrl[al], prm[al]
+            uc, tau_a, tau_d, a_min = uc[al], tau_a[al], tau_d[al], a_min[al]
+            act = np.ascontiguousarray(self.activation[al])
+            force, shape = np.empty_like(act), act.shape
         done = 0
         while done < nstep:
             k_chunk = min(_CHUNK_STEPS, nstep - done)
-            ends = self._ends_buf if self._ends_buf.shape[0] == k_chunk else np.empty((k_chunk,) + self.activation.shape)
-            act_ends(self.activation, uc, tau_a, tau_d, a_min, self.dt, ends)
-            fn(mp, dp, ten, vel, ctrl, self.tendon_ids, self.actuator_ids, prm, self.activation, ends, self.force, *table)
-            self.activation[:] = ends[-1]
+            ends = self._ends_buf if self._ends_buf.shape == (k_chunk,) + shape else np.empty((k_chunk,) + shape)
+            act_ends(act, uc, tau_a, tau_d, a_min, self.dt, ends)
+            fn(mp, dp, ten, vel, ctrl, self.tendon_ids, self.actuator_ids, prm, act, ends, force, *table)
+            act[:] = ends[-1]
             done += k_chunk
+        if sel is not None:
+            self.activation[al] = act
+            self.force[al] = force

@@ -1,0 +1,212 @@
+"""The one forward-dynamics loop: per-frame excitations in, a batch of muscle-driven MuJoCo simulations, instability out.
+
+Owns, for replay (:func:`flycompile.experiments.replay.forward_replay`) and the fit's candidate
+evaluation (:class:`flycompile.fit.problem.JointEvaluator`):
+
+* **The excitation plan** (:class:`ExcitationPlan`).  Per-frame excitations (e.g. the static
+  optimisation's activations) are linearly interpolated in time and held over
+  ``excitation_updates_per_frame`` sub-intervals of each frame interval, at the value of each
+  sub-interval's midpoint (zero-order hold of the midpoint: second-order accurate for the mean
+  excitation of the sub-interval).  A frame interval of ``n`` physics steps is cut at
+  ``round(linspace(0, n, updates + 1))``; empty sub-intervals are skipped.  Applied generalised
+  forces (replay's reserve torques, the fit's inverse-dynamics torques of the joints that follow the
+  reference) are interpolated the same way and written to ``qfrc_applied``.
+* **Stepping** the batch: B MjData (one MjModel each, or one shared) in lockstep with ``core`` or
+  ``native`` actuation (:mod:`flycompile.sim.actuation`; ``core`` uses the compiled loop of
+  :mod:`flycompile.sim.steploop` where available, else numpy — the same equations).  Members that
+  became unstable stop; the others go on.
+* **Prescribed DoFs** (optional): DoFs that follow the reference — their (q, qd) are set to the
+  reference at the start of every frame interval (the fit's joint isolation).
+* **Instability checks** after every frame, on the simulated (checked) DoFs, in this order
+  (:func:`check_state`): non-finite state or MuJoCo's bad-acceleration warning (after which MuJoCo
+  silently resets the state); |qd| above ``max_speed_rad_s``; |q − q_ref| above ``max_deviation_rad``.
+  A member stops at its first instability, reported with the frame, time, DoF and reason
+  (:class:`Instability`); the frames before it are kept, the later ones are NaN.
+
+Timing: ``mj_step1`` → force → ``mj_step2`` per physics step for ``core`` (see :mod:`flycompile.sim.actuation`).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from flycompile.errors import FlycompileError
+from flycompile.sim.settings import SimSettings
+
+__all__ = ["NON_FINITE", "ExcitationPlan", "ForwardRun", "Instability", "check_state", "simulate"]
+
+NON_FINITE = "non-finite state (NaN/Inf or MuJoCo bad-acceleration warning)"
+
+
+# ----------------------------------------------------------------------------- the excitation plan
+
+
+@dataclass(frozen=True)
+class ExcitationPlan:
+    """Physics steps per frame interval and, per interval, its sub-intervals ``(steps, weight of frame k+1)``."""
+
+    n_frame: np.ndarray  # (T-1,) physics steps of each frame interval
+    by_length: dict  # steps of an interval -> ((steps, w), ...) of its non-empty sub-intervals
+
+    @classmethod
+    def build(cls, t, timestep: float, updates_per_frame: int, *, what: str = "forward dynamics") -> ExcitationPlan:
+        t = np.asarray(t)
+        dt = float(timestep)
+        n_frame = np.rint(np.diff(t) / dt).astype(int)
+        if np.any(n_frame < 1):
+            k = int(np.argmax(n_frame < 1))
+            raise FlycompileError(f"{what}: frame interval {t[k + 1] - t[k]!r} s is shorter than the "
+                                  f"timestep {dt!r} s")
+        plans = {}
+        for n_total in set(n_frame.tolist()):
+            cuts = np.linspace(0, n_total, updates_per_frame + 1).round().astype(int)
+            plans[n_total] = tuple((int(cuts[j + 1] - cuts[j]), 0.5 * (cuts[j] + cuts[j + 1]) / n_total)
+                                   for j in range(updates_per_frame) if cuts[j + 1] > cuts[j])
+        return cls(n_frame=n_frame, by_length=plans)
+
+    def pieces(self, k: int) -> tuple:
+        """The sub-intervals ``(steps, w)`` of frame interval k; hold ``(1 − w)·x[k] + w·x[k+1]`` over each."""
+        return self.by_length[int(self.n_frame[k])]
+
+
+def interpolate(x, k: int, w, axis_first: bool = True):
+    """``(1 − w)·x[k] + w·x[k+1]`` (the value at a sub-interval's midpoint) along x's frame axis."""
+    if axis_first:
+        return (1.0 - w) * x[k] + w * x[k + 1]
+    return (1.0 - w) * x[:, k] + w * x[:, k + 1]
+
+
+# ----------------------------------------------------------------------------- instability
+
+
+@dataclass(frozen=True)
+class Instability:
+    """Where and why a simulation became unstable: at frame ``frame`` (time ``time_s``), DoF ``dof``."""
+
+    frame: int
+    time_s: float
+    last_good_time_s: float
+    dof: int  # index into the checked DoFs
+    reason: str  # e.g. "runaway speed |qd| = 2146 rad/s"
+    limit: float | None = None  # the threshold exceeded (None: non-finite state)
+
+    def describe(self) -> str:
+        """The reason with its threshold, e.g. ``runaway speed |qd| = 2146 rad/s > 2000``."""
+        return self.reason if self.limit is None else f"{self.reason} > {self.limit:g}"
+
+
+def check_state(q, qd, q_ref, bad_acceleration: bool, settings: SimSettings):
+    """The first instability of one state, as ``(reason, DoF index, limit)``, or None (order: module docstring)."""
+    if bad_acceleration or not (np.all(np.isfinite(q)) and np.all(np.isfinite(qd))):
+        bad = np.flatnonzero(~np.isfinite(q) | ~np.isfinite(qd))
+        return NON_FINITE, int(bad[0]) if len(bad) else int(np.argmax(np.abs(qd))), None
+    spd = np.abs(qd)
+    dev = np.abs(q - q_ref)
+    if spd.max() > settings.max_speed_rad_s:
+        j = int(np.argmax(spd))
+        return f"runaway speed |qd| = {float(spd[j]):.4g} rad/s", j, settings.max_speed_rad_s
+    if dev.max() > settings.max_deviation_rad:
+        j = int(np.argmax(dev))
+        return f"runaway angle |q - q_ref| = {float(dev[j]):.4g} rad", j, settings.max_deviation_rad
+    return None
+
+
+# ----------------------------------------------------------------------------- the loop
+
+
+@dataclass
+class ForwardRun:
+    """Trajectories of a batch of B simulations over T frames (NaN after a member's instability)."""
+
+    q: np.ndarray  # (B, T, D) angles of the checked DoFs
+    qd: np.ndarray  # (B, T, D)
+    activation: np.ndarray  # (B, T, n) activation state at each frame
+    instability: list  # (B,) Instability or None
+    frames: np.ndarray  # (B,) frames simulated before any instability (including frame 0)
+    steps: int  # physics steps of the batch (a step of several members counts once)
+    seconds: float
+
+
+def simulate(actuation, datas: Sequence, t, excitations, settings: SimSettings, *, qpos: Sequence[int],
+             qvel: Sequence[int], q_ref, applied=None, applied_dofs: Sequence[int] | None = None,
+             prescribed: tuple | None = None, progress: bool = False, what: str = "forward dynamics") -> ForwardRun:
+    """Run the batch open loop from `datas`' current state (frame 0, set by the caller) over the frame times `t` (T,).
+
+    ``actuation``: a :class:`~flycompile.sim.actuation.CoreActuation` or
+    :class:`~flycompile.sim.actuation.NativeActuation` for the B MjData `datas`, its activation state set;
+    ``excitations`` (B, T, n) per frame; ``qpos``/``qvel``: MjData indices of the checked DoFs and
+    ``q_ref`` (T, D) their reference angles; ``applied`` (T, A): generalised forces on the MjData DoF
+    indices ``applied_dofs``; ``prescribed``: ``(q (T, P), qd (T, P), qpos indices, qvel indices)`` of DoFs
+    that follow the reference.  Only ``settings``' excitation plan and instability limits are used here
+    (the timestep is the compiled model's); ``what`` names the caller in errors.
+    """
+    import mujoco
+
+    t = np.asarray(t)
+    T = len(t)
+    B = len(datas)
+    E = np.asarray(excitations, dtype=float)
+    n = E.shape[-1]
+    if E.shape != (B, T, n):
+        raise FlycompileError(f"{what}: excitations have shape {E.shape}, expected {(B, T, n)}")
+    plan = ExcitationPlan.build(t, actuation.mjmodel.opt.timestep, settings.excitation_updates_per_frame, what=what)
+    qa, va = np.asarray(qpos, dtype=int), np.asarray(qvel, dtype=int)
+    ref_q = np.asarray(q_ref)
+    D = len(qa)
+    q_out = np.full((B, T, D), np.nan)
+    qd_out = np.full((B, T, D), np.nan)
+    a_out = np.full((B, T, n), np.nan)
+    for p, d in enumerate(datas):
+        q_out[p, 0], qd_out[p, 0] = d.qpos[qa], d.qvel[va]
+    a_out[:, 0] = actuation.activations(datas)
+    if prescribed is not None:
+        pq, pqd, p_q, p_v = prescribed
+    bad_acc = int(mujoco.mjtWarning.mjWARN_BADQACC)
+    instability: list = [None] * B
+    frames = np.ones(B, dtype=int)
+    alive = list(range(B))
+    steps = 0
+    it = range(T - 1)
+    if progress:
+        from tqdm import tqdm
+
+        it = tqdm(it, desc="forward dynamics", unit="frame", leave=False)
+    t0 = time.perf_counter()
+    for k in it:
+        if not alive:
+            break
+        if prescribed is not None:  # these DoFs follow the reference (the fit's joint isolation)
+            for p in alive:
+                datas[p].qpos[p_q] = pq[k]
+                datas[p].qvel[p_v] = pqd[k]
+        sel = None if len(alive) == B else alive
+        for ns, w in plan.pieces(k):
+            u = interpolate(E, k, w, axis_first=False)  # (B, n) at the sub-interval's midpoint
+            if applied is not None:
+                tq = interpolate(applied, k, w)
+                for p in alive:
+                    datas[p].qfrc_applied[applied_dofs] = tq
+            actuation.step(datas, u, ns, active=sel)
+            steps += ns
+        act_now = actuation.activations(datas)
+        still = []
+        for p in alive:
+            d = datas[p]
+            q, qd = d.qpos[qa], d.qvel[va]
+            found = check_state(q, qd, ref_q[k + 1], d.warning[bad_acc].number > 0, settings)
+            if found is not None:
+                reason, j, limit = found
+                instability[p] = Instability(frame=int(k + 1), time_s=float(t[k + 1]), last_good_time_s=float(t[k]),
+                                             dof=j, reason=reason, limit=limit)
+                continue
+            q_out[p, k + 1], qd_out[p, k + 1] = q, qd
+            a_out[p, k + 1] = act_now[p]
+            frames[p] = k + 2
+            still.append(p)
+        alive = still
+    return ForwardRun(q=q_out, qd=qd_out, activation=a_out, instability=instability, frames=frames, steps=steps,
+                      seconds=time.perf_counter() - t0)
