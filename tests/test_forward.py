@@ -1,0 +1,186 @@
+"""The one forward-dynamics loop (flycompile.sim.forward): replay and the fit run it identically; plan, instabilities."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+mujoco = pytest.importorskip("mujoco")
+
+from flycompile import load_model  # noqa: E402
+from flycompile.errors import FlycompileError  # noqa: E402
+from flycompile.experiments.replay import ReplayConfig, ReplaySettings, forward_replay  # noqa: E402
+from flycompile.motion.core import Motion  # noqa: E402
+from flycompile.plugins import CompileOptions  # noqa: E402
+from flycompile.sim.actuation import compile_for, core_params  # noqa: E402
+from flycompile.sim.forward import NON_FINITE, ExcitationPlan, Instability, check_state  # noqa: E402
+from flycompile.sim.settings import SimSettings, updated  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+TWO_LINK = ROOT / "specs" / "tiny" / "two_link.yaml"
+
+
+@pytest.fixture(scope="module")
+def one_group():
+    """The two-link leg with all three muscles in one group, so that group spans every DoF (nothing prescribed)."""
+    m = load_model(TWO_LINK)
+    return dataclasses.replace(m, muscles=tuple(dataclasses.replace(mu, group="all") for mu in m.muscles))
+
+
+def _motion(model, T=60, rate=500.0):
+    t = np.arange(T) / rate
+    mid = np.array([0.5 * (d.range[0] + d.range[1]) for d in model.dofs])
+    amp = np.array([0.2 * (d.range[1] - d.range[0]) for d in model.dofs])
+    w = 2 * math.pi * 4.0
+    q = mid + amp * np.sin(w * t)[:, None]
+    qd = amp * w * np.cos(w * t)[:, None]
+    qdd = -amp * w * w * np.sin(w * t)[:, None]
+    return Motion(t=t, q=q, qd=qd, qdd=qdd, mask=np.ones(T, dtype=bool), dof_names=tuple(model.dof_names))
+
+
+def _excitations(model, T, seed=0):
+    return np.random.default_rng(seed).uniform(0.01, 0.4, size=(T, len(model.muscles)))
+
+
+def _fit_forward(model, mo, A, settings):
+    """The fit's evaluation of the spec's own candidate (identity: no moved point) on `mo` with excitations A."""
+    pytest.importorskip("pymoo")
+    from flycompile.fit.problem import EvalSettings, JointEvaluator, _Ref
+
+    ev = JointEvaluator(model, "all", walking=[], grooming=[], settings=EvalSettings(**dict(settings)))
+    assert ev.other == () and len(ev.dofs) == len(model.dof_names)
+    ref = _Ref(kind="walking", motion=mo, tau_net=np.zeros_like(mo.q), xpos=None, xmat=None, axis=None,
+               anchor=None, good=np.ones(mo.n_frames, dtype=bool))
+    X = ev.space.identity()[None]
+    return ev.forward(X, core_params(model), ref, A[None])
+
+
+@pytest.mark.parametrize("jit", ["1", "0"])
+@pytest.mark.parametrize("limits", [{}, {"max_deviation_rad": 0.05}, {"max_speed_rad_s": 3.0}])
+def test_replay_and_fit_give_identical_trajectories(one_group, monkeypatch, jit, limits):
+    """The same candidate, excitations and limits: the replay's and the fit's forward dynamics agree to the bit."""
+    monkeypatch.setenv("FLYCOMPILE_JIT", jit)
+    model = one_group
+    mo = _motion(model)
+    A = _excitations(model, mo.n_frames)
+    s = SimSettings(**limits)
+    mj = compile_for(model, "core", options=CompileOptions(timestep=s.timestep))
+    r = forward_replay(model, mj, mo, A, settings=s)
+    q_fit, reasons = _fit_forward(model, mo, A, s)
+    K = len(r.t)
+    assert np.array_equal(q_fit[0, :K], r.q)  # bit for bit
+    assert np.all(np.isnan(q_fit[0, K:]))
+    if limits:
+        assert r.instability is not None and K < mo.n_frames
+        # the fit logs the same reason, without the threshold
+        assert reasons[0] == f"walking t = {r.instability['time_s']:.4f} s: " + r.instability["reason"].rsplit(" > ", 1)[0]
+    else:
+        assert r.instability is None and reasons[0] is None and K == mo.n_frames
+
+
+@pytest.mark.parametrize("jit", ["1", "0"])
+def test_a_member_does_not_depend_on_the_batch(one_group, monkeypatch, jit):
+    """Candidates in lockstep, some failing early: each trajectory is the one it has alone."""
+    pytest.importorskip("pymoo")
+    from flycompile.fit.problem import EvalSettings, JointEvaluator, _Ref
+
+    monkeypatch.setenv("FLYCOMPILE_JIT", jit)
+    model = one_group
+    mo = _motion(model, T=40)
+    ev = JointEvaluator(model, "all", walking=[], grooming=[], settings=EvalSettings(max_deviation_rad=0.08))
+    ref = _Ref(kind="walking", motion=mo, tau_net=np.zeros_like(mo.q), xpos=None, xmat=None, axis=None,
+               anchor=None, good=np.ones(mo.n_frames, dtype=bool))
+    rng = np.random.default_rng(3)
+    P = 4
+    X = ev.space.xl + (ev.space.xu - ev.space.xl) * rng.random((P, ev.space.n_var))
+    params = ev.space.muscle_params(model, ev.space.values(X, np.full((P, len(model.muscles)), 10.0)))
+    A = np.stack([_excitations(model, mo.n_frames, seed=s) for s in range(P)])
+    A[1] = 1.0  # fully on: leaves the reference early
+    q_all, reasons = ev.forward(X, params, ref, A)
+    assert reasons[1] is not None and "runaway angle" in reasons[1]
+    for p in range(P):
+        sub = dataclasses.replace(params, **{f.name: np.asarray(getattr(params, f.name))[p:p + 1]
+                                             for f in dataclasses.fields(params)
+                                             if np.ndim(getattr(params, f.name)) == 2})
+        q1, r1 = ev.forward(X[p:p + 1], sub, ref, A[p:p + 1])
+        assert np.array_equal(q1[0], q_all[p], equal_nan=True), p
+        assert r1[0] == reasons[p]
+
+
+def test_each_instability_reason_is_reported(one_group):
+    model = one_group
+    mo = _motion(model, T=40)
+    A = _excitations(model, mo.n_frames)
+    mj = compile_for(model, "core", options=CompileOptions(timestep=1e-4))
+    r = forward_replay(model, mj, mo, A, max_speed_rad_s=1.0)
+    assert r.instability["reason"].startswith("runaway speed |qd| = ") and r.instability["reason"].endswith(" > 1")
+    r = forward_replay(model, mj, mo, A, max_deviation_rad=0.02)
+    assert r.instability["reason"].startswith("runaway angle |q - q_ref| = ") and r.instability["reason"].endswith(" > 0.02")
+    tau = np.zeros_like(mo.q)
+    tau[7:, 1] = np.nan
+    r = forward_replay(model, mj, mo, A, reserve_torque=tau)
+    assert r.instability["reason"] == NON_FINITE and r.instability["frame"] <= 8
+    assert r.instability["dof"] in model.dof_names and np.all(np.isfinite(r.q))
+    for ins in (r.instability,):
+        assert math.isclose(ins["time_s"], mo.t[ins["frame"]]) and math.isclose(ins["last_good_time_s"], mo.t[ins["frame"] - 1])
+
+
+def test_check_state_order_and_dof():
+    s = SimSettings(max_speed_rad_s=10.0, max_deviation_rad=0.5)
+    q, qd, ref = np.zeros(3), np.zeros(3), np.zeros(3)
+    assert check_state(q, qd, ref, False, s) is None
+    assert check_state(q, qd, ref, True, s) == (NON_FINITE, 0, None)  # MuJoCo's warning alone counts
+    bad = q.copy()
+    bad[2] = np.nan
+    assert check_state(bad, qd + 100.0, ref, False, s)[:2] == (NON_FINITE, 2)  # non-finite comes first
+    fast = np.array([0.0, -20.0, 11.0])
+    assert check_state(q + 1.0, fast, ref, False, s) == ("runaway speed |qd| = 20 rad/s", 1, 10.0)  # before the angle
+    far = np.array([0.1, -0.7, 0.6])
+    assert check_state(far, qd, ref, False, s) == ("runaway angle |q - q_ref| = 0.7 rad", 1, 0.5)
+    ins = Instability(frame=3, time_s=0.006, last_good_time_s=0.004, dof=1, reason="runaway angle |q - q_ref| = 0.7 rad",
+                      limit=0.5)
+    assert ins.describe() == "runaway angle |q - q_ref| = 0.7 rad > 0.5"
+
+
+def test_excitation_plan():
+    t = np.array([0.0, 0.002, 0.004, 0.0065])
+    plan = ExcitationPlan.build(t, 1e-4, 3)
+    assert plan.n_frame.tolist() == [20, 20, 25]
+    for k, n in enumerate(plan.n_frame):
+        pieces = plan.pieces(k)
+        assert sum(ns for ns, _ in pieces) == n
+        ends = np.cumsum([0] + [ns for ns, _ in pieces])
+        assert [w for _, w in pieces] == pytest.approx((0.5 * (ends[:-1] + ends[1:]) / n).tolist())  # midpoints
+    assert [ns for ns, _ in ExcitationPlan.build([0.0, 0.0002], 1e-4, 4).pieces(0)] == [1, 1]  # empty ones skipped
+    with pytest.raises(FlycompileError, match="shorter than the timestep"):
+        ExcitationPlan.build([0.0, 0.00004], 1e-4, 2)
+
+
+def test_settings_are_stated_once():
+    """Replay's and the fit's configs take the simulation settings as the same top-level keys, from SimSettings."""
+    pytest.importorskip("pymoo")
+    from flycompile.experiments.fit import FitConfig
+    from flycompile.fit.problem import EvalSettings
+
+    keys = set(SimSettings.model_fields)
+    assert keys == {"timestep", "actuation", "armature", "excitation_updates_per_frame", "max_speed_rad_s",
+                    "max_deviation_rad"}
+    for cls in (ReplayConfig, FitConfig, EvalSettings, ReplaySettings):
+        assert issubclass(cls, SimSettings) and keys <= set(cls.model_fields)
+        for k in keys:
+            assert repr(cls.model_fields[k]) == repr(SimSettings.model_fields[k]), (cls, k)
+    c = ReplayConfig(motion="m.npz", timestep=2e-4, armature=5e-5, excitation_updates_per_frame=3)
+    assert c.sim == SimSettings(timestep=2e-4, armature=5e-5, excitation_updates_per_frame=3)
+    f = FitConfig(timestep=2e-4, max_speed_rad_s=100.0)
+    assert f.sim == SimSettings(timestep=2e-4, max_speed_rad_s=100.0)
+    with pytest.raises(Exception, match="actuation must be 'core'"):
+        FitConfig(actuation="native")
+    assert updated(c, {"timestep": 1e-4}).timestep == 1e-4 and c.timestep == 2e-4
+    with pytest.raises(TypeError, match="unknown setting"):
+        updated(SimSettings(), {"time_step": 1e-4})
+    with pytest.raises(TypeError, match="unknown setting"):
+        forward_replay(None, None, None, None, updates=2)
