@@ -44,6 +44,7 @@ from __future__ import annotations
 import json
 import math
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional
 
@@ -153,15 +154,15 @@ class Fit(Experiment):
                 res = fit_joint(ev, setup, pool, config, group, seed, outdir / "checkpoints" / f"{group}.npz",
                                 callback=self.callback)
                 results[group] = res
-                failures_all += [{"group": group, **f} for f in res["failures"]]
-                conv_rows += [(group, *row) for row in res["history"]]
+                failures_all += [{"group": group, **f} for f in res.failures]
+                conv_rows += [(group, *row) for row in res.history]
                 _write_pareto(outdir / f"pareto_{group}.csv", ev, res)
         finally:
             pool.close()
         wall_this_run = time.perf_counter() - t0
         # fitting time summed over the joints' checkpoints, so a resumed run reports the whole fit, not its tail
-        fit_seconds = float(sum(r["seconds"] for r in results.values()))
-        n_evals = int(sum(r["n_evals"] for r in results.values()))
+        fit_seconds = float(sum(r.seconds for r in results.values()))
+        n_evals = int(sum(r.n_evals for r in results.values()))
         # failures and convergence
         lines = ["group,generation,candidate,reason"] + [
             f"{f['group']},{f['generation']},{f['candidate']},\"{f['reason']}\"" for f in failures_all]
@@ -171,16 +172,16 @@ class Fit(Experiment):
             _convergence_plot(outdir / "convergence.png", results)
         # the fitted spec and its mirror
         spec_path, right_path = _write_specs(spec_model, config, results, outdir, seeds)
-        compromise = {g: {"objectives": dict(zip(r["objective_names"], map(float, r["F_best"]))),
-                          "values": r["values_best"]} for g, r in results.items()}
+        compromise = {g: {"objectives": dict(zip(r.objective_names, map(float, r.F_best))),
+                          "values": r.values_best} for g, r in results.items()}
         atomic_write_text(outdir / "compromise.json", json.dumps(compromise, indent=2) + "\n")
-        summary = {"fit": {"joints": {g: {"population": r["pop_size"], "generations": r["generations"],
-                                          "evaluations": r["n_evals"], "failed_evaluations": r["n_failed"],
-                                          "seconds": r["seconds"], "seconds_per_evaluation": r["seconds"] / max(1, r["n_evals"]),
-                                          "dofs": list(r["dof_names"]),
+        summary = {"fit": {"joints": {g: {"population": r.pop_size, "generations": r.generations,
+                                          "evaluations": r.n_evals, "failed_evaluations": r.n_failed,
+                                          "seconds": r.seconds, "seconds_per_evaluation": r.seconds / max(1, r.n_evals),
+                                          "dofs": list(r.dof_names),
                                           "compromise_objectives": compromise[g]["objectives"],
-                                          "identity_objectives": dict(zip(r["objective_names"], map(float, r["F_identity"])))
-                                          if r["F_identity"] is not None else None}
+                                          "identity_objectives": dict(zip(r.objective_names, map(float, r.F_identity)))
+                                          if r.F_identity is not None else None}
                                       for g, r in results.items()},
                            "evaluations": n_evals, "seconds": fit_seconds, "wall_seconds_this_run": wall_this_run,
                            "evaluations_per_second": n_evals / fit_seconds if fit_seconds > 0 else None,
@@ -196,8 +197,38 @@ class Fit(Experiment):
 # ----------------------------------------------------------------------------- one joint
 
 
-def fit_joint(ev, setup, pool, config, group, seed, ckpt_path: Path, *, callback=None) -> dict:
-    """NSGA-II on one joint with the curriculum, a checkpoint per generation and resume; returns the result dict."""
+@dataclass(frozen=True)
+class JointFit:
+    """The result of one joint's fit (pymoo's Result pattern): the final population and how it was reached.
+
+    Read by attribute; ``result["name"]`` reads the same field (the dict this replaced).
+    """
+
+    X: np.ndarray  # (pop, n_var) the final population's decision vectors
+    F: np.ndarray  # (pop, n_obj) their objectives
+    rank: np.ndarray  # (pop,) non-domination rank (0: the front)
+    front: np.ndarray  # indices of the non-dominated members
+    best: int  # the compromise (compromise_index)
+    F_best: np.ndarray
+    values_best: dict  # decode_candidate of the compromise
+    history: list  # per generation: [generation, evaluations, min of every objective...]
+    failures: list  # {"generation", "candidate", "reason"}
+    n_evals: int
+    n_failed: int
+    pop_size: int
+    generations: int
+    seconds: float  # fitting time, summed over resumed runs
+    dof_names: tuple
+    objective_names: list
+    F_identity: Optional[list]  # objectives of the spec's own values (generation 1, member 0)
+    space: object  # the ParamSpace
+
+    def __getitem__(self, key: str):
+        return getattr(self, key)
+
+
+def fit_joint(ev, setup, pool, config, group, seed, ckpt_path: Path, *, callback=None) -> JointFit:
+    """NSGA-II on one joint with the curriculum, a checkpoint per generation and resume (see the module docstring)."""
     import uuid
 
     from pymoo.algorithms.moo.nsga2 import NSGA2
@@ -289,11 +320,11 @@ def fit_joint(ev, setup, pool, config, group, seed, ckpt_path: Path, *, callback
     best = compromise_index(F, front)
     values_best = decode_candidate(ev, X[best])
     names = [f"{kind}_{d}" for kind in ("mse", "one_minus_r") for d in ev.dof_names]
-    return {"X": X, "F": F, "rank": rank, "front": front, "best": int(best), "F_best": F[best],
-            "values_best": values_best, "history": history, "failures": state["failures"],
-            "n_evals": state["n_evals"], "n_failed": state.get("n_failed", 0), "pop_size": pop_size,
-            "generations": state["gen"], "seconds": t_prev + time.perf_counter() - t0, "dof_names": ev.dof_names,
-            "objective_names": names, "F_identity": state["F_identity"], "space": space}
+    return JointFit(X=X, F=F, rank=rank, front=front, best=int(best), F_best=F[best], values_best=values_best,
+                    history=history, failures=state["failures"], n_evals=state["n_evals"],
+                    n_failed=state.get("n_failed", 0), pop_size=pop_size, generations=state["gen"],
+                    seconds=t_prev + time.perf_counter() - t0, dof_names=ev.dof_names, objective_names=names,
+                    F_identity=state["F_identity"], space=space)
 
 
 # ----------------------------------------------------------------------------- files
