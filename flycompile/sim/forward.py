@@ -6,9 +6,9 @@ evaluation (:class:`flycompile.fit.problem.JointEvaluator`):
 * **The excitation plan** (:class:`ExcitationPlan`).  Per-frame excitations (e.g. the static
   optimisation's activations) are linearly interpolated in time and held over
   ``excitation_updates_per_frame`` sub-intervals of each frame interval, at the value of each
-  sub-interval's midpoint (zero-order hold of the midpoint: second-order accurate for the mean
-  excitation of the sub-interval).  A frame interval of ``n`` physics steps is cut at
-  ``round(linspace(0, n, updates + 1))``; empty sub-intervals are skipped.  Applied generalised
+  sub-interval's midpoint (which is the mean of the linear interpolation over the sub-interval).  A
+  frame interval of ``n`` physics steps is cut at ``round(linspace(0, n, updates + 1))``; empty
+  sub-intervals are skipped; an interval shorter than one timestep is an error.  Applied generalised
   forces (replay's reserve torques, the fit's inverse-dynamics torques of the joints that follow the
   reference) are interpolated the same way and written to ``qfrc_applied``.
 * **Stepping** the batch: B MjData (one MjModel each, or one shared) in lockstep with ``core`` or
