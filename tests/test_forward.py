@@ -184,3 +184,14 @@ def test_settings_are_stated_once():
         updated(SimSettings(), {"time_step": 1e-4})
     with pytest.raises(TypeError, match="unknown setting"):
         forward_replay(None, None, None, None, updates=2)
+
+
+def test_steploop_does_not_import_the_actuation():
+    """The compiled loop and the numpy actuation share muscle/tabulated.py; neither imports the other's module."""
+    import subprocess
+    import sys
+
+    code = ("import sys, flycompile.sim.steploop, flycompile.muscle.tabulated; "
+            "assert 'flycompile.sim.actuation' not in sys.modules, 'steploop imported actuation'")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr

@@ -15,9 +15,11 @@ This module owns how muscle excitations become forces in a MuJoCo simulation of 
   check-muscles`` reports the force error) with ``ctrl = excitation`` and MuJoCo's activation dynamics.
   Faster, approximate.
 
-Both classes drive one ``MjData`` or ``B`` of them in lockstep (one shared ``MjModel``) with the same
-call, ``step(data, excitation, nstep)``; the excitation is held constant over the ``nstep`` physics
-steps (zero-order hold, e.g. 20 steps of 1e-4 s for 500 Hz control).
+Both classes drive one ``MjData`` or ``B`` of them in lockstep (one shared ``MjModel``, or one copy each,
+``mjmodels``) with the same call, ``step(data, excitation, nstep, active=None)``; the excitation is held
+constant over the ``nstep`` physics steps (zero-order hold, e.g. 20 steps of 1e-4 s for 500 Hz control);
+``active`` steps only some members.  The frame loop around these calls (excitation plan, instability
+checks) is :mod:`flycompile.sim.forward`.
 
 Conventions and why:
 
