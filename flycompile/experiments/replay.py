@@ -15,7 +15,8 @@ and 4), its failure reporting and its results folder:
    and held over ``excitation_updates_per_frame`` sub-intervals of each frame (the value at each
    sub-interval's midpoint), and pass through the muscles' activation dynamics.  Reserve torques, if SO
    used any, are applied the same way (``qfrc_applied``) unless ``reserves_in_forward`` is false.
-   Open loop: no feedback corrects drift.
+   Open loop: no feedback corrects drift.  The loop (plan, stepping, checks) is the one the fit runs too,
+   :func:`flycompile.sim.forward.simulate`.
 4. **Comparison** per DoF over the simulated frames whose reference sample is good (``Motion.mask``):
    RMSE normalised by the reference's range (max − min) and R² = 1 − SS_res/SS_tot (the metrics of
    the paper's Fig. 3C).
