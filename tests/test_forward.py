@@ -193,5 +193,5 @@ def test_steploop_does_not_import_the_actuation():
 
     code = ("import sys, flycompile.sim.steploop, flycompile.muscle.tabulated; "
             "assert 'flycompile.sim.actuation' not in sys.modules, 'steploop imported actuation'")
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=False)
     assert r.returncode == 0, r.stderr
