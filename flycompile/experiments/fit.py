@@ -42,13 +42,13 @@ CLI: ``flycompile run fit [SPEC] --set scheduler=tcp://HOST:PORT --set resume=tr
 from __future__ import annotations
 
 import json
-import math
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from flycompile.errors import FlycompileError
 from flycompile.experiments.base import Experiment, ExperimentConfig
@@ -56,6 +56,7 @@ from flycompile.io import atomic_write_text
 from flycompile.paths import ROOT
 from flycompile.results.figures import pyplot, save_png
 from flycompile.results.tables import write_csv
+from flycompile.sim.settings import SimSettings
 
 MOTIONS = ROOT / "data" / "motions"
 PAPER_POPULATION = {"ThC": 120, "CTr": 40, "FTi": 300}
@@ -77,7 +78,10 @@ def _rw():
     return Ranges()
 
 
-class FitConfig(ExperimentConfig):
+class FitConfig(SimSettings, ExperimentConfig):
+    """The fit's settings; the simulation's (timestep, armature, excitation updates, instability limits) are
+    :class:`~flycompile.sim.settings.SimSettings`' (the same keys as replay's)."""
+
     walking: list[WindowConfig] = Field(default_factory=lambda: [WindowConfig(motion=str(MOTIONS / "walking.npz"))])
     grooming: list[WindowConfig] = Field(default_factory=lambda: [
         WindowConfig(motion=str(MOTIONS / "grooming_bout1.npz"), start_s=0.0, duration_s=0.5)])
@@ -90,14 +94,6 @@ class FitConfig(ExperimentConfig):
     warmup_eta: float = Field(default=30.0, gt=0, description="SBX/PM distribution index in the warm-up stage")
     finetune_eta: float = Field(default=10.0, gt=0, description="SBX/PM distribution index in the fine-tuning stage")
     ranges: dict = Field(default_factory=dict, description="decision-variable ranges (flycompile.fit.params.Ranges)")
-    timestep: float = Field(default=1e-4, gt=0)
-    armature: Optional[float] = Field(
-        default=None, ge=0, description="override every DoF's armature, g·mm² (None: the spec's). The paper's "
-                                        "OpenSim model has none, but 0 is unstable at a 1e-4 s step; 5e-5 is stable "
-                                        "(flycompile.model.passive)")
-    excitation_updates_per_frame: int = Field(default=2, ge=1)
-    max_speed_rad_s: float = Field(default=2000.0, gt=0)
-    max_deviation_rad: float = Field(default=2 * math.pi, gt=0)
     penalty: float = Field(default=1e3, gt=0, description="every objective of a failed candidate")
     still_range_deg: float = Field(
         default=5.0, ge=0, description="a DoF whose reference moves less than this (peak to peak, °) in a window has no "
@@ -110,6 +106,13 @@ class FitConfig(ExperimentConfig):
     replay_fitted: bool = Field(default=True, description="replay the original and fitted models (whole leg)")
     plots: bool = True
     progress: bool = True
+
+    @field_validator("actuation")
+    @classmethod
+    def _core_only(cls, v):
+        if v != "core":
+            raise ValueError("the fit evaluates candidates with the reference core: actuation must be 'core'")
+        return v
 
 
 class Fit(Experiment):
@@ -130,9 +133,7 @@ class Fit(Experiment):
         ranges = Ranges.model_validate(config.ranges)
         spec_model = model  # the fitted spec extends the spec itself, not the run's passive override
         model = override_passive(model, armature=config.armature)
-        settings = EvalSettings(timestep=config.timestep, updates_per_frame=config.excitation_updates_per_frame,
-                                max_speed_rad_s=config.max_speed_rad_s, max_deviation_rad=config.max_deviation_rad,
-                                penalty=config.penalty, still_range_deg=config.still_range_deg)
+        settings = EvalSettings(**dict(config.sim), penalty=config.penalty, still_range_deg=config.still_range_deg)
         walking = [Window(w.motion, w.start_s, w.duration_s) for w in config.walking]
         grooming = [Window(w.motion, w.start_s, w.duration_s) for w in config.grooming]
         seeds = [int(s) for s in rng.integers(0, 2 ** 31 - 1, size=len(config.joints))]
@@ -149,15 +150,15 @@ class Fit(Experiment):
                 res = fit_joint(ev, setup, pool, config, group, seed, outdir / "checkpoints" / f"{group}.npz",
                                 callback=self.callback)
                 results[group] = res
-                failures_all += [{"group": group, **f} for f in res["failures"]]
-                conv_rows += [(group, *row) for row in res["history"]]
+                failures_all += [{"group": group, **f} for f in res.failures]
+                conv_rows += [(group, *row) for row in res.history]
                 _write_pareto(outdir / f"pareto_{group}.csv", ev, res)
         finally:
             pool.close()
         wall_this_run = time.perf_counter() - t0
         # fitting time summed over the joints' checkpoints, so a resumed run reports the whole fit, not its tail
-        fit_seconds = float(sum(r["seconds"] for r in results.values()))
-        n_evals = int(sum(r["n_evals"] for r in results.values()))
+        fit_seconds = float(sum(r.seconds for r in results.values()))
+        n_evals = int(sum(r.n_evals for r in results.values()))
         # failures and convergence
         write_csv(outdir / "failures.csv", FAILURE_COLUMNS, ([f[c] for c in FAILURE_COLUMNS] for f in failures_all),
                   quoted=("reason",))
@@ -166,16 +167,16 @@ class Fit(Experiment):
             _convergence_plot(outdir / "convergence.png", results)
         # the fitted spec and its mirror
         spec_path, right_path = _write_specs(spec_model, config, results, outdir, seeds)
-        compromise = {g: {"objectives": dict(zip(r["objective_names"], map(float, r["F_best"]))),
-                          "values": r["values_best"]} for g, r in results.items()}
+        compromise = {g: {"objectives": dict(zip(r.objective_names, map(float, r.F_best))),
+                          "values": r.values_best} for g, r in results.items()}
         atomic_write_text(outdir / "compromise.json", json.dumps(compromise, indent=2) + "\n")
-        summary = {"fit": {"joints": {g: {"population": r["pop_size"], "generations": r["generations"],
-                                          "evaluations": r["n_evals"], "failed_evaluations": r["n_failed"],
-                                          "seconds": r["seconds"], "seconds_per_evaluation": r["seconds"] / max(1, r["n_evals"]),
-                                          "dofs": list(r["dof_names"]),
+        summary = {"fit": {"joints": {g: {"population": r.pop_size, "generations": r.generations,
+                                          "evaluations": r.n_evals, "failed_evaluations": r.n_failed,
+                                          "seconds": r.seconds, "seconds_per_evaluation": r.seconds / max(1, r.n_evals),
+                                          "dofs": list(r.dof_names),
                                           "compromise_objectives": compromise[g]["objectives"],
-                                          "identity_objectives": dict(zip(r["objective_names"], map(float, r["F_identity"])))
-                                          if r["F_identity"] is not None else None}
+                                          "identity_objectives": dict(zip(r.objective_names, map(float, r.F_identity)))
+                                          if r.F_identity is not None else None}
                                       for g, r in results.items()},
                            "evaluations": n_evals, "seconds": fit_seconds, "wall_seconds_this_run": wall_this_run,
                            "evaluations_per_second": n_evals / fit_seconds if fit_seconds > 0 else None,
@@ -191,8 +192,38 @@ class Fit(Experiment):
 # ----------------------------------------------------------------------------- one joint
 
 
-def fit_joint(ev, setup, pool, config, group, seed, ckpt_path: Path, *, callback=None) -> dict:
-    """NSGA-II on one joint with the curriculum, a checkpoint per generation and resume; returns the result dict."""
+@dataclass(frozen=True)
+class JointFit:
+    """The result of one joint's fit (pymoo's Result pattern): the final population and how it was reached.
+
+    Read by attribute; ``result["name"]`` reads the same field (the dict this replaced).
+    """
+
+    X: np.ndarray  # (pop, n_var) the final population's decision vectors
+    F: np.ndarray  # (pop, n_obj) their objectives
+    rank: np.ndarray  # (pop,) non-domination rank (0: the front)
+    front: np.ndarray  # indices of the non-dominated members
+    best: int  # the compromise (compromise_index)
+    F_best: np.ndarray
+    values_best: dict  # decode_candidate of the compromise
+    history: list  # per generation: [generation, evaluations, min of every objective...]
+    failures: list  # {"generation", "candidate", "reason"}
+    n_evals: int
+    n_failed: int
+    pop_size: int
+    generations: int
+    seconds: float  # fitting time, summed over resumed runs
+    dof_names: tuple
+    objective_names: list
+    F_identity: Optional[list]  # objectives of the spec's own values (generation 1, member 0)
+    space: object  # the ParamSpace
+
+    def __getitem__(self, key: str):
+        return getattr(self, key)
+
+
+def fit_joint(ev, setup, pool, config, group, seed, ckpt_path: Path, *, callback=None) -> JointFit:
+    """NSGA-II on one joint with the curriculum, a checkpoint per generation and resume (see the module docstring)."""
     import uuid
 
     from pymoo.algorithms.moo.nsga2 import NSGA2
@@ -284,11 +315,11 @@ def fit_joint(ev, setup, pool, config, group, seed, ckpt_path: Path, *, callback
     best = compromise_index(F, front)
     values_best = decode_candidate(ev, X[best])
     names = [f"{kind}_{d}" for kind in ("mse", "one_minus_r") for d in ev.dof_names]
-    return {"X": X, "F": F, "rank": rank, "front": front, "best": int(best), "F_best": F[best],
-            "values_best": values_best, "history": history, "failures": state["failures"],
-            "n_evals": state["n_evals"], "n_failed": state.get("n_failed", 0), "pop_size": pop_size,
-            "generations": state["gen"], "seconds": t_prev + time.perf_counter() - t0, "dof_names": ev.dof_names,
-            "objective_names": names, "F_identity": state["F_identity"], "space": space}
+    return JointFit(X=X, F=F, rank=rank, front=front, best=int(best), F_best=F[best], values_best=values_best,
+                    history=history, failures=state["failures"], n_evals=state["n_evals"],
+                    n_failed=state.get("n_failed", 0), pop_size=pop_size, generations=state["gen"],
+                    seconds=t_prev + time.perf_counter() - t0, dof_names=ev.dof_names, objective_names=names,
+                    F_identity=state["F_identity"], space=space)
 
 
 # ----------------------------------------------------------------------------- files
@@ -414,7 +445,7 @@ def _write_specs(model, config, results, outdir: Path, seeds):
 def _replays(model, spec_path: Path, config, outdir: Path) -> dict:
     """Whole-leg replay (ID → SO → FD, all joints free) of the original and the fitted model on each window."""
     from flycompile import load_model
-    from flycompile.experiments.replay import replay, write_outputs
+    from flycompile.experiments.replay import ReplaySettings, replay, write_outputs
     from flycompile.fit.problem import Window, load_window
 
     fitted = load_model(spec_path)  # carries the fit's armature (restated joints) when it ran with one
@@ -424,8 +455,7 @@ def _replays(model, spec_path: Path, config, outdir: Path) -> dict:
         for i, (kind, w) in enumerate(wins):
             tag = f"{phase}_{kind}" + (f"{i}" if sum(k == kind for k, _ in wins) > 1 else "")
             mo = load_window(mdl, Window(w.motion, w.start_s, w.duration_s))
-            r = replay(mdl, mo, timestep=config.timestep, excitation_updates_per_frame=config.excitation_updates_per_frame,
-                       max_speed_rad_s=config.max_speed_rad_s, max_deviation_rad=config.max_deviation_rad)
+            r = replay(mdl, mo, ReplaySettings(**dict(config.sim)))  # the fit's simulation settings, replay's others
             d = outdir / "replay" / tag
             d.mkdir(parents=True, exist_ok=True)
             s = write_outputs(d, mdl, r, plots=config.plots)

@@ -15,9 +15,11 @@ This module owns how muscle excitations become forces in a MuJoCo simulation of 
   check-muscles`` reports the force error) with ``ctrl = excitation`` and MuJoCo's activation dynamics.
   Faster, approximate.
 
-Both classes drive one ``MjData`` or ``B`` of them in lockstep (one shared ``MjModel``) with the same
-call, ``step(data, excitation, nstep)``; the excitation is held constant over the ``nstep`` physics
-steps (zero-order hold, e.g. 20 steps of 1e-4 s for 500 Hz control).
+Both classes drive one ``MjData`` or ``B`` of them in lockstep (one shared ``MjModel``, or one copy each,
+``mjmodels``) with the same call, ``step(data, excitation, nstep, active=None)``; the excitation is held
+constant over the ``nstep`` physics steps (zero-order hold, e.g. 20 steps of 1e-4 s for 500 Hz control);
+``active`` steps only some members.  The frame loop around these calls (excitation plan, instability
+checks) is :mod:`flycompile.sim.forward`.
 
 Conventions and why:
 
@@ -39,9 +41,9 @@ Conventions and why:
   of the held excitation.  So activation costs one vectorised solve per call (per 256 steps), nothing
   per physics step.
 * Force evaluation per step must be cheap (the core's Bézier inversion costs ~0.25 ms per call, 30×
-  a MuJoCo step of the foreleg).  :class:`CoreForce` evaluates the *same* rigid-tendon equations as
+  a MuJoCo step of the foreleg).  :class:`~flycompile.muscle.tabulated.CoreForce` evaluates the *same* rigid-tendon equations as
   :func:`flycompile.muscle.force_coefficients`/:func:`~flycompile.muscle.tendon_force`, with the three
-  shared normalised curves (f_L, f_PE, f_V) pre-tabulated by :class:`CurveTable` (degree-5
+  shared normalised curves (f_L, f_PE, f_V) pre-tabulated by :class:`~flycompile.muscle.tabulated.CurveTable` (degree-5
   piecewise polynomials on Chebyshev nodes, pieces bisected from the Bézier segment joins until they
   match the core's curve to 1e-14, plus the curves' exact linear extensions): measured max deviation
   from :func:`~flycompile.muscle.tendon_force` 3e-14 F_max (tests/test_actuation.py checks < 1e-12).
@@ -63,13 +65,13 @@ lockstep ~86k instance-steps/s core vs ~106k native; a call with ``nstep=1`` cos
 
 from __future__ import annotations
 
-import math
 from typing import Sequence
 
 import numpy as np
 
 from flycompile.errors import FlycompileError
 from flycompile.muscle import DEFAULT_CURVES, MillardCurves, MuscleParams, activation_step
+from flycompile.muscle.tabulated import CoreForce, CurveTable  # public here too (re-export; they live in muscle/)
 
 __all__ = ["ACTUATION_MODES", "CoreActuation", "CoreForce", "CurveTable", "NativeActuation", "compile_for",
            "core_params", "make_actuation"]
@@ -87,231 +89,6 @@ def core_params(model, names: Sequence[str] | None = None) -> MuscleParams:
     from flycompile.muscle.from_model import params_from_model
 
     return params_from_model(model, names, purpose="core actuation")
-
-
-# ----------------------------------------------------------------------------- tabulated curves
-
-
-# Where each curve's argument is looked up on the one number line z of the table (see CurveTable):
-_FPE_SHIFT = -2.2  # f_PE(l~) at z = -l~ - 2.2: zero for z in (-3.2, -2.2], its linear extension below -3.9
-_FV_SHIFT = -1.1  # f_V(v~) at z = clip(v~, -1, 1) - 1.1 in [-2.1, -0.1] (f_V is constant outside [-1, 1])
-_GAP = -0.05  # start of f_L's zero piece below its domain (f_L at z = l~ >= 0)
-
-
-class CurveTable:
-    """The core's three normalised curves f_L, f_PE, f_V as one piecewise-polynomial table, built once.
-
-    The three arguments are mapped to disjoint parts of one number line z (``_FPE_SHIFT``,
-    ``_FV_SHIFT``; f_L at z = l~ >= 0), so a stacked (3, ...) argument is evaluated with one
-    ``searchsorted``, one gather and one Horner pass on contiguous arrays.  Pieces: every Bézier
-    segment join is a breakpoint (a curve is analytic inside a segment); pieces are bisected until the
-    degree-``degree`` interpolant on Chebyshev nodes deviates from the core's own curve by at most
-    ``tol`` at 2·(degree+1) test points per piece; beyond a curve's domain the pieces are its exact
-    linear extensions (Millard et al. 2013, Sec. 2.2).  Each polynomial is written in t = z - start.
-    """
-
-    def __init__(self, curves: MillardCurves = DEFAULT_CURVES, *, degree: int = 5, tol: float = 1e-14,
-                 min_width: float = 1e-6):
-        afl, fpe, fv = curves.active_force_length, curves.fiber_force_length, curves.force_velocity
-        ext = np.array([-1e3, 1e3])
-        if (fv.domain != (-1.0, 1.0) or np.any(fv.derivative(ext) != 0) or np.any(afl.derivative(ext) != 0)
-                or fpe.derivative(ext)[0] != 0 or afl.domain[0] <= 0 or fpe.domain[0] <= 0):
-            raise ValueError("CurveTable expects f_V on [-1, 1] and f_L constant outside their domains, "
-                             "f_PE constant below its domain, both length domains above 0")
-        self.degree = d = degree
-        d1 = d + 1
-        nodes = 0.5 * (1.0 - np.cos(np.pi * (np.arange(d1) + 0.5) / d1))  # Chebyshev nodes on [0, 1]
-        vander = nodes[:, None] ** np.arange(d1)[None, :]
-        test = (np.arange(2 * d1) + 0.5) / (2 * d1)
-
-        def fit(g, a, b):
-            """Coefficients (d1, pieces) in t of the interpolants of g on [a, b], and their max errors."""
-            h = b - a
-            c = np.linalg.solve(vander, g(a[None, :] + nodes[:, None] * h[None, :]))
-            c *= h[None, :] ** -np.arange(d1)[:, None]
-            tt = test[:, None] * h[None, :]
-            approx = np.zeros_like(tt)
-            for k in range(d, -1, -1):
-                approx = approx * tt + c[k][None, :]
-            return c, np.max(np.abs(approx - g(a[None, :] + tt)), axis=0)
-
-        def refine(g, joins):
-            a, b = np.array(joins[:-1]), np.array(joins[1:])
-            out_a, out_c = [], []
-            while len(a):
-                c, err = fit(g, a, b)
-                good = (err <= tol) | (b - a <= min_width)
-                out_a.append(a[good])
-                out_c.append(c[:, good])
-                m = 0.5 * (a[~good] + b[~good])
-                a, b = np.concatenate([a[~good], m]), np.concatenate([m, b[~good]])
-            a, c = np.concatenate(out_a), np.concatenate(out_c, axis=1)
-            order = np.argsort(a, kind="stable")
-            return a[order], c[:, order]
-
-        def poly(*c):
-            return np.array(list(c) + [0.0] * (d1 - len(c)))[:, None]
-
-        def joins(curve, sign, shift):
-            cp = curve.control_points
-            xs = [float(x) for x in cp[:, 0, 0]] + [float(cp[-1, 0, -1])]
-            return sorted(sign * x + shift for x in xs)
-
-        pieces = []  # (lower end z, origin of t, coefficients (d1, k)), in increasing z
-
-        def block(a, c, origin=None):
-            pieces.append((np.atleast_1d(a), np.atleast_1d(a) if origin is None else np.atleast_1d(origin), c))
-
-        # f_PE(l~) at z = -l~ + _FPE_SHIFT: linear extension for l~ > its domain (z below), pieces, 0 below its domain
-        zp = joins(fpe, -1.0, _FPE_SHIFT)
-        y_hi, k_hi = fpe.value_and_derivative(np.array(fpe.domain[1]))
-        block(-np.inf, poly(float(y_hi), -float(k_hi)), origin=zp[0])
-        block(*refine(lambda z: fpe(_FPE_SHIFT - z), zp))
-        block(zp[-1], poly(0.0))
-        # f_V(v~) at z = clip(v~) + _FV_SHIFT; f_V(1) from the upper end up to the gap
-        zv = joins(fv, 1.0, _FV_SHIFT)
-        block(*refine(lambda z: fv(z - _FV_SHIFT), zv))
-        block(zv[-1], poly(float(fv(np.array(1.0)))))
-        # f_L(l~) at z = l~ >= 0: 0 below its domain, pieces, its constant extension above
-        block(_GAP, poly(float(afl(np.array(afl.domain[0])))))
-        block(*refine(afl, joins(afl, 1.0, 0.0)))
-        block(afl.domain[1], poly(float(afl(np.array(afl.domain[1])))))
-        lower = np.concatenate([p[0] for p in pieces])
-        if np.any(np.diff(lower) <= 0):
-            raise AssertionError("CurveTable pieces out of order")
-        self._start = np.concatenate([p[1] for p in pieces])
-        self._coef = np.ascontiguousarray(np.concatenate([p[2] for p in pieces], axis=1))  # (d1, pieces)
-        self.n_pieces = len(lower)
-        # O(1) piece lookup: uniform buckets narrower than the narrowest piece, so a bucket holds at most
-        # one break; piece = first[bucket] + (z >= split[bucket]).  (np.searchsorted costs ~35 ns per
-        # element here, the buckets ~10.)  Buckets beyond both ends clip to the extension pieces.
-        breaks = lower[1:]
-        w = 0.99 * float(np.min(np.diff(breaks)))
-        z0 = float(breaks[0]) - w
-        n_b = int(math.ceil((float(breaks[-1]) - z0) / w)) + 1
-        b_lo = z0 + w * np.arange(n_b)
-        self._first = np.searchsorted(breaks, b_lo, side="right").astype(np.intp)
-        nxt = np.minimum(self._first, len(breaks) - 1)
-        inside = (breaks[nxt] > b_lo) & (breaks[nxt] < b_lo + w)
-        self._split = np.where(inside, breaks[nxt], np.inf)
-        self._inv_w, self._off, self._top = 1.0 / w, -z0 / w, float(n_b - 1)
-        self.n_buckets = n_b
-
-    def buffers(self, shape) -> dict:
-        """Work arrays and same-shape constants for a stacked argument of ``shape`` (3, ...)."""
-        shape = tuple(shape)
-        C = np.empty((self.degree + 1,) + shape)
-        full = lambda v: np.full(shape, v)  # noqa: E731 (same-shape operands are the fastest numpy case)
-        return {"t": np.empty(shape), "f": np.empty(shape), "ge": np.empty(shape, dtype=bool), "C": C,
-                "rows": [C[k] for k in range(self.degree + 1)], "inv_w": full(self._inv_w),
-                "off": full(self._off), "top": full(self._top), "zero": full(0.0)}
-
-    def __call__(self, Z, Y, buf) -> np.ndarray:
-        """Y = the curves at the table coordinates Z (any shape; usually (3, ...) = f_L, f_PE, f_V rows).
-
-        Small temporaries (bucket and piece indices, 1-D gathers) are allocated: numpy's fancy
-        indexing is ~10x faster than ``np.take(..., out=)`` on arrays this small (measured).
-        """
-        t, f, ge, rows = buf["t"], buf["f"], buf["ge"], buf["rows"]
-        np.multiply(Z, buf["inv_w"], out=f)
-        np.add(f, buf["off"], out=f)
-        np.minimum(f, buf["top"], out=f)
-        np.maximum(f, buf["zero"], out=f)
-        b = f.astype(np.intp)  # truncation = floor for f >= 0
-        np.greater_equal(Z, self._split[b], out=ge)
-        idx = self._first[b]
-        idx += ge  # second piece of a bucket that holds a break
-        np.subtract(Z, self._start[idx], out=t)
-        np.take(self._coef, idx, axis=1, out=buf["C"], mode="clip")
-        np.multiply(rows[-1], t, out=Y)
-        for c in rows[-2:0:-1]:
-            np.add(Y, c, out=Y)
-            np.multiply(Y, t, out=Y)
-        np.add(Y, rows[0], out=Y)
-        return Y
-
-    def evaluate(self, x, which: str) -> np.ndarray:
-        """One curve ('active_force_length', 'fiber_force_length' or 'force_velocity') at x (tests, plots)."""
-        x = np.asarray(x, dtype=float)
-        z = {"active_force_length": lambda: np.maximum(x, 0.0),  # both are 0 below l~ = 0.44
-             "fiber_force_length": lambda: _FPE_SHIFT - np.maximum(x, 0.0),
-             "force_velocity": lambda: np.clip(x, -1.0, 1.0) + _FV_SHIFT}[which]()
-        return self(z, np.empty_like(z), self.buffers(z.shape))
-
-
-class CoreForce:
-    """Rigid-tendon Millard tendon force for arrays of shape ``shape`` (..., n_muscles), into preallocated buffers.
-
-    Evaluates the equations of :func:`flycompile.muscle.tendon_force` (Millard et al. 2013, Sec. 2.4;
-    the curves through :class:`CurveTable`):
-    ``F = max(0, F_iso cos(alpha) (a f_L(l~) f_V(v~) + f_PE(l~) + beta v~))``, 0 while the fibre is
-    held at its minimum length, with l~ = sqrt((L - l_ts)^2 + h^2)/l_opt, v~ = v cos(alpha)/(l_opt v_max).
-    """
-
-    def __init__(self, params: MuscleParams, shape, *, curves: MillardCurves = DEFAULT_CURVES,
-                 table: CurveTable | None = None):
-        from flycompile.muscle import minimum_fiber_length
-
-        self.shape = tuple(shape)
-        p = params.broadcast()
-        if p.shape[-1:] != self.shape[-1:]:
-            raise ValueError(f"parameters for {p.shape[-1:]} muscles, arrays of shape {self.shape}")
-        bc = lambda v: np.ascontiguousarray(np.broadcast_to(np.asarray(v, dtype=float), self.shape))  # noqa: E731
-        self.f_iso, self.l_ts = bc(p.max_isometric_force), bc(p.tendon_slack_length)
-        self.inv_lopt = bc(1.0 / p.optimal_fiber_length)
-        self.inv_vel = bc(1.0 / (p.optimal_fiber_length * p.max_contraction_velocity))
-        self.beta = bc(p.fiber_damping)
-        self.l_min = bc(minimum_fiber_length(p, curves))
-        h = p.optimal_fiber_length * np.sin(p.pennation_angle_at_optimal)
-        self.h2, self.h = bc(h * h), bc(h)
-        self.pennated = bool(np.any(h > 0))
-        self.table = table if table is not None else CurveTable(curves)
-        e = lambda: np.empty(self.shape)  # noqa: E731
-        self._Z, self._Y = np.empty((3,) + self.shape), np.empty((3,) + self.shape)
-        self._buf = self.table.buffers(self._Z.shape)
-        self._lm, self._vn, self._cos, self._tmp = e(), e(), e(), e()
-        self._ok = np.empty(self.shape, dtype=bool)
-        full = lambda v: np.full(self.shape, v)  # noqa: E731
-        self._c = {"fpe": full(_FPE_SHIFT), "fv": full(_FV_SHIFT), "one": full(1.0), "mone": full(-1.0),
-                   "zero": full(0.0)}
-
-    def __call__(self, length, velocity, activation, out) -> np.ndarray:
-        """Tendon tension (units of max_isometric_force, uN) into ``out``; ``activation`` already in [a_min, 1]."""
-        lm, vn, tmp, Z, Y = self._lm, self._vn, self._tmp, self._Z, self._Y
-        np.subtract(length, self.l_ts, out=tmp)  # fibre length along the tendon (rigid tendon)
-        if self.pennated:
-            np.multiply(tmp, tmp, out=lm)
-            np.add(lm, self.h2, out=lm)
-            np.sqrt(lm, out=lm)  # fixed-width pennation: l_M = sqrt(h^2 + l_AT^2)
-            np.maximum(lm, self.l_min, out=tmp)
-            np.divide(self.h, tmp, out=tmp)  # sin(alpha) at the (clamped) fibre length
-            np.multiply(tmp, tmp, out=tmp)
-            np.subtract(1.0, tmp, out=tmp)
-            np.sqrt(tmp, out=self._cos)
-            np.multiply(velocity, self._cos, out=vn)  # v_M = v_MT cos(alpha)
-            np.multiply(vn, self.inv_vel, out=vn)
-        else:
-            np.abs(tmp, out=lm)  # sqrt((L - l_ts)^2), as the core computes it for h = 0
-            np.multiply(velocity, self.inv_vel, out=vn)
-        np.greater_equal(lm, self.l_min, out=self._ok)  # not held at the minimum fibre length
-        np.multiply(lm, self.inv_lopt, out=Z[0])  # f_L at l~
-        c = self._c
-        np.subtract(c["fpe"], Z[0], out=Z[1])  # f_PE at -l~ + shift
-        np.minimum(vn, c["one"], out=Z[2])
-        np.maximum(Z[2], c["mone"], out=Z[2])
-        np.add(Z[2], c["fv"], out=Z[2])  # f_V at clip(v~) + shift
-        self.table(Z, Y, self._buf)
-        np.multiply(Y[0], Y[2], out=out)
-        np.multiply(out, activation, out=out)
-        np.multiply(vn, self.beta, out=tmp)
-        np.add(tmp, Y[1], out=tmp)
-        np.add(out, tmp, out=out)
-        np.multiply(out, self.f_iso, out=out)
-        if self.pennated:
-            np.multiply(out, self._cos, out=out)  # tendon force = fibre force along the tendon
-        np.multiply(out, self._ok, out=out)
-        np.maximum(out, c["zero"], out=out)  # fibres cannot push
-        return out
 
 
 # ----------------------------------------------------------------------------- compiled model glue
@@ -362,16 +139,27 @@ def _as_datas(data, batch: int) -> list:
 
 
 class _Actuation:
-    """Shared bookkeeping: muscle -> tendon / actuator ids, batch of MjData."""
+    """Shared bookkeeping: muscle -> tendon / actuator ids, batch of MjData.
+
+    ``mjmodels`` (optional, one per batch member): copies of `mjmodel` that differ only in numbers (e.g. a
+    fit candidate's moved path points, ``site_pos``), each stepping its own MjData; `mjmodel` is the one
+    checked and named.  Without it every MjData steps with `mjmodel`.
+    """
 
     mode = ""
 
-    def __init__(self, model, mjmodel, *, batch: int = 1):
+    def __init__(self, model, mjmodel, *, batch: int = 1, mjmodels=None):
         import mujoco
 
         if batch < 1:
             raise FlycompileError(f"batch must be >= 1, got {batch}")
         self.model, self.mjmodel, self.batch = model, mjmodel, int(batch)
+        self.mjmodels = (mjmodel,) * self.batch if mjmodels is None else tuple(mjmodels)
+        if len(self.mjmodels) != self.batch:
+            raise FlycompileError(f"{len(self.mjmodels)} MjModel for a batch of {self.batch}")
+        for mm in self.mjmodels:
+            if (mm.nq, mm.nv, mm.nu, mm.ntendon) != (mjmodel.nq, mjmodel.nv, mjmodel.nu, mjmodel.ntendon):
+                raise FlycompileError("every MjModel of a batch must be a copy of the checked one (same sizes)")
         self.names = tuple(model.muscle_names)
         self.n = len(self.names)
         self.tendon_ids = _name_ids(mjmodel, mujoco.mjtObj.mjOBJ_TENDON, self.names, "tendon")
@@ -383,6 +171,10 @@ class _Actuation:
         ident = np.arange(self.n)
         self._ten_identity = np.array_equal(self.tendon_ids, ident)
         self._act_identity = np.array_equal(self.actuator_ids, ident)
+
+    def _active(self, active) -> list:
+        """Indices of the batch members to step (default: all)."""
+        return list(range(self.batch)) if active is None else [int(i) for i in active]
 
     def _excitation(self, excitation) -> np.ndarray:
         u = np.asarray(excitation, dtype=float)
@@ -398,25 +190,37 @@ class NativeActuation(_Actuation):
 
     mode = "native"
 
-    def __init__(self, model, mjmodel, *, batch: int = 1):
+    def __init__(self, model, mjmodel, *, batch: int = 1, mjmodels=None):
         import mujoco
 
-        super().__init__(model, mjmodel, batch=batch)
+        super().__init__(model, mjmodel, batch=batch, mjmodels=mjmodels)
+        self.act_adr = np.asarray(mjmodel.actuator_actadr[self.actuator_ids], dtype=int)  # activation state in d.act
         bad = [n for n, a in zip(self.names, self.actuator_ids)
                if mjmodel.actuator_gaintype[a] != mujoco.mjtGain.mjGAIN_MUSCLE]
         if bad:
             raise FlycompileError(f"native actuation needs MuJoCo <muscle> actuators; '{bad[0]}' is not one "
                                   "(compile with CompileOptions(extra={'actuation': 'native'}), the default)")
 
-    def step(self, data, excitation, nstep: int = 1) -> None:
-        """Hold ``excitation`` (n,) or (B, n) as ctrl for ``nstep`` physics steps of every MjData."""
+    def step(self, data, excitation, nstep: int = 1, *, active=None) -> None:
+        """Hold ``excitation`` (n,) or (B, n) as ctrl for ``nstep`` physics steps of every MjData (or of ``active``)."""
         import mujoco
 
         u = self._excitation(excitation)
-        m = self.mjmodel
-        for i, d in enumerate(_as_datas(data, self.batch)):
+        datas = _as_datas(data, self.batch)
+        for i in self._active(active):
+            d = datas[i]
             d.ctrl[self.actuator_ids] = u[i]
-            mujoco.mj_step(m, d, nstep=int(nstep))
+            mujoco.mj_step(self.mjmodels[i], d, nstep=int(nstep))
+
+    def reset(self, activation, data) -> None:
+        """Set MuJoCo's activation state ``d.act`` of every MjData to ``activation`` (n,) or (B, n) (not clamped)."""
+        a = np.broadcast_to(np.asarray(activation, dtype=float), (self.batch, self.n))
+        for i, d in enumerate(_as_datas(data, self.batch)):
+            d.act[self.act_adr] = a[i]
+
+    def activations(self, data) -> np.ndarray:
+        """The activation state (B, n) of every MjData."""
+        return np.stack([d.act[self.act_adr] for d in _as_datas(data, self.batch)])
 
 
 class CoreActuation(_Actuation):
@@ -424,15 +228,19 @@ class CoreActuation(_Actuation):
 
     ``batch`` MjData instances of one MjModel step in lockstep; the force evaluation is vectorised
     over the batch.  State kept here (not in MjData): :attr:`activation` (B, n); :attr:`force` (B, n)
-    holds the tendon tensions (uN) applied during the last physics step.
+    holds the tendon tensions (uN) applied during the last physics step.  ``params`` (optional): the
+    muscles' :class:`~flycompile.muscle.MuscleParams` with fields broadcastable to (B, n), e.g. one row per
+    fit candidate (default: the Model's, :func:`core_params`); ``table``: a prebuilt
+    :class:`~flycompile.muscle.tabulated.CurveTable` of `curves` to share.
     """
 
     mode = "core"
 
-    def __init__(self, model, mjmodel, *, batch: int = 1, curves: MillardCurves = DEFAULT_CURVES):
+    def __init__(self, model, mjmodel, *, batch: int = 1, curves: MillardCurves = DEFAULT_CURVES, mjmodels=None,
+                 params: MuscleParams | None = None, table: CurveTable | None = None):
         import mujoco
 
-        super().__init__(model, mjmodel, batch=batch)
+        super().__init__(model, mjmodel, batch=batch, mjmodels=mjmodels)
         m = mjmodel
         for name, a in zip(self.names, self.actuator_ids):
             ok = (m.actuator_gaintype[a] == mujoco.mjtGain.mjGAIN_FIXED and m.actuator_gainprm[a, 0] == 1.0
@@ -450,10 +258,10 @@ class CoreActuation(_Actuation):
         if m.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4:
             raise FlycompileError("core actuation closes the loop between mj_step1 and mj_step2, which is exact "
                                   "for the Euler and implicit integrators only, not RK4")
-        self.params = core_params(model, self.names)
+        self.params = core_params(model, self.names) if params is None else params
         self.dt = float(m.opt.timestep)
         shape = (self.batch, self.n)
-        self.kernel = CoreForce(self.params, shape, curves=curves)
+        self.kernel = CoreForce(self.params, shape, curves=curves, table=table)
         self.activation = np.empty(shape)
         self.force = np.zeros(shape)
         self._neg = np.empty(shape)
@@ -466,8 +274,11 @@ class CoreActuation(_Actuation):
         self._ends_buf = np.empty((_CHUNK_STEPS, self.batch, self.n))
         self.reset()
 
-    def reset(self, activation=None) -> None:
-        """Set the activation state (default: each muscle's minimum activation), clamped to [a_min, 1]."""
+    def reset(self, activation=None, data=None) -> None:
+        """Set the activation state (default: each muscle's minimum activation), clamped to [a_min, 1].
+
+        (``data`` is accepted for the same call as :meth:`NativeActuation.reset`; the core keeps its state here.)
+        """
         a = self.params.minimum_activation if activation is None else np.asarray(activation, dtype=float)
         self.activation[:] = np.clip(np.broadcast_to(a, self.activation.shape), self.params.minimum_activation, 1.0)
 
@@ -478,6 +289,10 @@ class CoreActuation(_Actuation):
         V = np.broadcast_to(velocity, self.activation.shape)
         return self.kernel(L, V, a, np.empty(self.activation.shape)).copy()
 
+    def activations(self, data=None) -> np.ndarray:
+        """The activation state (B, n) (a copy)."""
+        return self.activation.copy()
+
     def _data_views(self, d):
         """Cached numpy views of one MjData's tendon lengths/velocities and ctrl (valid for the MjData's life)."""
         v = self._views.get(id(d))
@@ -486,11 +301,15 @@ class CoreActuation(_Actuation):
             self._views[id(d)] = v
         return v
 
-    def step(self, data, excitation, nstep: int = 1) -> None:
+    def step(self, data, excitation, nstep: int = 1, *, active=None) -> None:
         """Advance every MjData by ``nstep`` physics steps with ``excitation`` (n,) or (B, n) held constant.
 
         Per physics step and MjData: ``mj_step1`` -> core force from ``ten_length``, ``ten_velocity`` and the
-        activation at the start of the step -> ``ctrl = -force`` -> ``mj_step2``.
+        activation at the start of the step -> ``ctrl = -force`` -> ``mj_step2``.  ``active`` (indices into
+        the batch): step only those MjData (e.g. the candidates of a fit that have not failed); the others
+        keep their state.  The numpy path evaluates the activation and the force for the whole batch and
+        uses the active rows (so a member's numbers do not depend on which others are active); the compiled
+        path computes the active rows only (per element: the same numbers).
         """
         import mujoco
 
@@ -499,22 +318,29 @@ class CoreActuation(_Actuation):
             raise FlycompileError(f"nstep must be >= 0, got {nstep}")
         datas = _as_datas(data, self.batch)
         u = self._excitation(excitation)
+        sel = None if active is None else self._active(active)
+        if sel is not None and len(sel) == self.batch and sel == list(range(self.batch)):
+            sel = None
         views = [self._data_views(d) for d in datas]
         if len(self._views) > 4 * self.batch:  # forget MjData that were replaced
             keep = {id(d) for d in datas}
             self._views = {k: v for k, v in self._views.items() if k in keep}
-        m, kernel, F, neg, n = self.mjmodel, self.kernel, self.force, self._neg, self.n
+        kernel, F, neg, n = self.kernel, self.force, self._neg, self.n
         run = self._compiled_loop()
         if run is not None:
-            self._step_compiled(run, datas, u, nstep)
+            self._step_compiled(run, datas, u, nstep, sel)
             return
         step1, step2 = mujoco.mj_step1, mujoco.mj_step2
-        direct = self.batch == 1 and self._ten_identity and self._act_identity
+        direct = self.batch == 1 and sel is None and self._ten_identity and self._act_identity
         if direct:  # the kernel reads MjData's arrays and writes its ctrl in place: no copies
             _, lv, vv, cv = views[0]
             d0, L, V, C = datas[0], lv[:n].reshape(1, n), vv[:n].reshape(1, n), cv[:n].reshape(1, n)
+            m = self.mjmodels[0]
         else:
-            L, V, rows = self._L, self._V, self._rows
+            L, V = self._L, self._V
+            idx = range(self.batch) if sel is None else sel
+            # (model, MjData views, work rows) of the members that step
+            live = [(self.mjmodels[i], views[i], self._rows[i]) for i in idx]
         done = 0
         while done < nstep:
             k_chunk = min(_CHUNK_STEPS, nstep - done)
@@ -531,8 +357,8 @@ class CoreActuation(_Actuation):
                     a = ends[k]
             else:
                 for k in range(k_chunk):
-                    for (d, lv, vv, _), (Lr, Vr, _) in zip(views, rows):
-                        step1(m, d)
+                    for mi, (d, lv, vv, _), (Lr, Vr, _) in live:
+                        step1(mi, d)
                         if self._ten_identity:
                             np.copyto(Lr, lv[:n])
                             np.copyto(Vr, vv[:n])
@@ -541,12 +367,12 @@ class CoreActuation(_Actuation):
                             Vr[:] = vv[self.tendon_ids]
                     kernel(L, V, a, F)
                     np.negative(F, out=neg)  # MuJoCo: a negative actuator force on a tendon shortens it
-                    for (d, _, _, cv), (_, _, nr) in zip(views, rows):
+                    for mi, (d, _, _, cv), (_, _, nr) in live:
                         if self._act_identity:
                             np.copyto(cv[:n], nr)
                         else:
                             cv[self.actuator_ids] = nr
-                        step2(m, d)
+                        step2(mi, d)
                     a = ends[k]
             self.activation[:] = a
             done += k_chunk
@@ -563,7 +389,7 @@ class CoreActuation(_Actuation):
             self._jit = (steploop.block_runner(), packed.prm, packed.table)
         return self._jit
 
-    def _step_compiled(self, run, datas, u, nstep: int) -> None:
+    def _step_compiled(self, run, datas, u, nstep: int, sel=None) -> None:
         from flycompile.sim.steploop import addresses
 
         (fn, act_ends), prm, table = run
@@ -578,13 +404,24 @@ class CoreActuation(_Actuation):
         # MjData keep their buffers for life: cache their addresses per batch, holding the MjData themselves
         # (not their ids, which Python may reuse for a new object once an old one is freed)
         if len(held) != len(datas) or any(a is not b for a, b in zip(held, datas)):
-            self._jit_adr = (tuple(datas), addresses(datas, [self.mjmodel] * len(datas)))
+            self._jit_adr = (tuple(datas), addresses(datas, self.mjmodels))
         mp, dp, ten, vel, ctrl = self._jit_adr[1]
+        if sel is None:
+            act, force, shape = self.activation, self.force, self.activation.shape
+        else:  # the active rows only: the loop is per element, so their numbers are those of the whole batch
+            al = np.asarray(sel, dtype=np.intp)
+            mp, dp, ten, vel, ctrl, prm = mp[al], dp[al], ten[al], vel[al], ctrl[al], prm[al]
+            uc, tau_a, tau_d, a_min = uc[al], tau_a[al], tau_d[al], a_min[al]
+            act = np.ascontiguousarray(self.activation[al])
+            force, shape = np.empty_like(act), act.shape
         done = 0
         while done < nstep:
             k_chunk = min(_CHUNK_STEPS, nstep - done)
-            ends = self._ends_buf if self._ends_buf.shape[0] == k_chunk else np.empty((k_chunk,) + self.activation.shape)
-            act_ends(self.activation, uc, tau_a, tau_d, a_min, self.dt, ends)
-            fn(mp, dp, ten, vel, ctrl, self.tendon_ids, self.actuator_ids, prm, self.activation, ends, self.force, *table)
-            self.activation[:] = ends[-1]
+            ends = self._ends_buf if self._ends_buf.shape == (k_chunk,) + shape else np.empty((k_chunk,) + shape)
+            act_ends(act, uc, tau_a, tau_d, a_min, self.dt, ends)
+            fn(mp, dp, ten, vel, ctrl, self.tendon_ids, self.actuator_ids, prm, act, ends, force, *table)
+            act[:] = ends[-1]
             done += k_chunk
+        if sel is not None:
+            self.activation[al] = act
+            self.force[al] = force
