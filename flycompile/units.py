@@ -77,3 +77,24 @@ class Converter:
 
     def area(self, x):
         return x * self.L**2
+
+    def back(self, kind: str, x: float) -> float:
+        """The number in the spec's units that ``getattr(self, kind)`` converts to exactly `x` (internal units).
+
+        The inverse of lowering, for the one writer of derived specs (:mod:`flycompile.model.derived`):
+        x / factor rounds differently from the forward product, so the floats next to it are tried and
+        the one whose forward conversion gives back `x` bit for bit is returned.  A product with a
+        factor other than 1 skips some floats (a few per cent of them for 1e-3 or 1e9), so when no spec
+        number gives `x` exactly the one whose conversion is nearest is returned (1 ulp away).
+        """
+        forward = getattr(self, kind)
+        x = float(x)
+        if x == 0.0 or not math.isfinite(x):
+            return x
+        guess = x / forward(1.0)
+        candidates = [guess]
+        up = down = guess
+        for _ in range(4):
+            up, down = math.nextafter(up, math.inf), math.nextafter(down, -math.inf)
+            candidates += [up, down]
+        return min(candidates, key=lambda s: (abs(forward(s) - x), abs(s - guess)))

@@ -65,15 +65,41 @@ def test_eval_start_frames():
     assert f[0] == 0 and f[-1] == 111 and len(f) == 4
 
 
-def test_conditions_as_spec_overrides(model, tmp_path):
+def test_conditions_as_model_transforms_and_as_spec_files(model, tmp_path):
+    data = study.study_data(default_spec())  # specs/drosophila/data/study.yaml
+    assert data.path.name == "study.yaml" and data.spring_ref["joint_LFTibia_pitch"] == 2.0
     for c, (_, damp, stiff) in study.CONDITIONS.items():
-        m = load_model(study.condition_spec(default_spec(), c, tmp_path / f"{c}.yaml"))
+        m = study.condition_model(model, c)  # in memory
         for d in m.dofs:
             assert d.armature == 5e-4 and d.damping == (0.02 if damp else 0.0) and d.stiffness == (0.4 if stiff else 0.0)
-            assert d.spring_ref == study.SPRING_REF[d.name]
+            assert d.spring_ref == data.spring_ref[d.name]
         assert m.muscles == model.muscles and m.bodies == model.bodies
-    ads = load_model(tmp_path / "ADS.yaml")
-    assert ads.dofs == model.dofs  # the bundled foreleg is the ADS condition
+        # the same condition kept as a spec file (the derived-spec writer) lowers to the same Model
+        assert load_model(study.condition_spec(default_spec(), c, tmp_path / f"{c}.yaml")).dofs == m.dofs
+    assert study.condition_model(model, "ADS").dofs == model.dofs  # the bundled foreleg is the ADS condition
+    assert study.condition_model(model, None) is model
+
+
+def test_conditions_need_the_species_data(tmp_path):
+    from flycompile.model.derived import passive_spec_text
+
+    # a spec outside specs/drosophila that extends the foreleg finds its data through the extends chain
+    p = tmp_path / "leg.yaml"
+    p.write_text(passive_spec_text(base_spec=default_spec(), out_path=p, values={}, source="test"))
+    assert study.study_data(load_model(p)).path == study.study_data(default_spec()).path
+    alone = tmp_path / "alone.yaml"  # a leg of another species without a data file
+    alone.write_text((default_spec().parent.parent / "tiny" / "two_link.yaml").read_text())
+    with pytest.raises(FlycompileError, match="no species study data"):
+        study.condition_model(load_model(alone), "A")
+    # its own data file: the conditions work for it, on its own DoFs
+    (tmp_path / "data").mkdir()
+    m = load_model(alone)
+    dof = m.dof_names[0]
+    (tmp_path / "data" / "study.yaml").write_text(
+        f"source: test\npassive: {{armature: 1.0e-3, damping: 0.1, stiffness: 2.0, spring_ref: {{{dof}: 0.25}}}}\n"
+        "tracked_bodies: []\n")
+    got = study.condition_model(m, "AS").dof(dof)
+    assert (got.armature, got.damping, got.stiffness, got.spring_ref) == (1e-3, 0.0, 2.0, 0.25)
 
 
 def test_holm():

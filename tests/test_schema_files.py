@@ -9,7 +9,8 @@ import yaml
 jsonschema = pytest.importorskip("jsonschema")
 
 ROOT = Path(__file__).resolve().parents[1]
-SPECS = sorted(p for p in (ROOT / "specs").rglob("*.yaml") if p.name != "params.yaml")
+# species data files (specs/<species>/data/, flycompile.spec.sidecar) and template parameters are not specs
+SPECS = sorted(p for p in (ROOT / "specs").rglob("*.yaml") if p.name != "params.yaml" and "data" not in p.parent.parts)
 
 
 @pytest.fixture(scope="module")

@@ -27,7 +27,6 @@ remaining budget is ``total_steps - num_timesteps``; eval rows past the checkpoi
 
 from __future__ import annotations
 
-import csv
 import io
 import math
 import os
@@ -40,7 +39,9 @@ from pydantic import Field
 
 from flycompile.errors import FlycompileError
 from flycompile.experiments.base import Experiment, ExperimentConfig
-from flycompile.io import atomic_write_text
+from flycompile.rl.files import _fmt, read_csv, write_csv  # noqa: F401 - moved below the study; public here too
+from flycompile.rl.rollout import plot_rollout, rollout_policy, task_kwargs, write_rollout  # noqa: F401 - idem
+from flycompile.rl.study.conditions import condition_model
 from flycompile.viz.video import VIDEO_DESCRIPTION, VideoSetting
 
 EVAL_COLUMNS = ("step", "eval_reward", "eval_d_xpos", "eval_d_qpos", "eval_d_qvel", "train_reward", "train_episodes",
@@ -52,7 +53,7 @@ class ImitateConfig(ExperimentConfig):
     motion: Optional[str] = Field(default=None, description="reference motion file (default: data/motions/walking.npz)")
     actuation: Literal["native", "core"] = "native"
     condition: Optional[str] = Field(default=None, description="passive condition (flycompile.rl.study.CONDITIONS) "
-                                     "applied as a spec override; None = the spec as given")
+                                     "applied as a Model transform; None = the spec as given")
     noise_variance: float = 0.02
     early_termination: Optional[float] = Field(default=None, description="end an episode when a step's reward is "
                                                "below this (None = off)")
@@ -93,10 +94,6 @@ class ImitateConfig(ExperimentConfig):
 # ----------------------------------------------------------------------------- helpers
 
 
-def _task_kwargs(cfg: ImitateConfig) -> dict:
-    return {"actuation": cfg.actuation, "noise_variance": cfg.noise_variance, "early_termination": cfg.early_termination}
-
-
 def _make_env_fn(model, motion, kwargs: dict, seed: int, monitor: bool, mjmodel=None):
     def make():
         from flycompile.rl.gym import ImitateEnv
@@ -126,18 +123,10 @@ def make_vec_env(model, motion, kwargs: dict, *, n_envs: int, vec_env: str, seed
     return DummyVecEnv([_make_env_fn(model, motion, kwargs, seed + i, True, mjmodel) for i in range(n_envs)])
 
 
-def resolve_model(model, cfg: ImitateConfig, outdir: Path):
-    """The Model of the run: the given one, or the spec override of ``cfg.condition`` written to outdir."""
-    if cfg.condition is None:
-        return model
-    from flycompile import load_model
-    from flycompile.rl.study import condition_spec
-
-    src = Path(model.source) if model.source else None
-    if src is None or not src.is_file():
-        raise FlycompileError("condition overrides extend the model's spec file, but the model has none "
-                              f"(source={model.source!r})")
-    return load_model(condition_spec(src, cfg.condition, outdir / f"spec_{cfg.condition}.yaml"))
+def resolve_model(model, cfg: ImitateConfig, outdir: Path | None = None):
+    """The Model of the run: the given one, or with the passive properties of ``cfg.condition`` set (in memory;
+    the values from the species data beside the model's spec, :mod:`flycompile.rl.study.conditions`)."""
+    return condition_model(model, cfg.condition)
 
 
 def evaluate_policy(policy_predict, env, start_frames, seed: int, noise: bool = True) -> dict:
@@ -169,24 +158,6 @@ def eval_interval(cfg: ImitateConfig) -> int:
 
 def eval_start_frames(n_frames: int, n: int) -> np.ndarray:
     return np.unique(np.linspace(0, max((n_frames - 2) // 2, 0), n).round().astype(int))
-
-
-def _fmt(x) -> str:
-    return repr(float(x)) if isinstance(x, (float, np.floating)) else str(x)
-
-
-def write_csv(path: Path, header, rows) -> None:
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(header)
-    for r in rows:
-        w.writerow([_fmt(x) for x in r])
-    atomic_write_text(path, buf.getvalue())
-
-
-def read_csv(path: Path) -> list[dict]:
-    with open(path, newline="") as f:
-        return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(f)]
 
 
 # ----------------------------------------------------------------------------- callbacks
@@ -306,7 +277,7 @@ class Imitate(Experiment):
         from flycompile.rl.env import ImitationEnv, TaskOptions
 
         seed = int(rng.integers(2**31 - 1))
-        kwargs = _task_kwargs(cfg)
+        kwargs = task_kwargs(cfg)
         per_env = max(1, cfg.n_steps // cfg.n_envs)
         if per_env * cfg.n_envs != cfg.n_steps:
             raise FlycompileError(f"n_steps {cfg.n_steps} is not a multiple of n_envs {cfg.n_envs}")
@@ -358,87 +329,6 @@ class Imitate(Experiment):
 
 
 # ----------------------------------------------------------------------------- evaluation roll-out
-
-
-def rollout_policy(model, cfg: ImitateConfig, checkpoint: Path, *, start_frame: int = 0, seed: int = 0) -> dict:
-    """Roll the checkpoint's deterministic policy out over the clip from `start_frame`; arrays per control step."""
-    from stable_baselines3 import PPO
-
-    from flycompile.rl.env import ImitationEnv, TaskOptions
-
-    if not Path(checkpoint).is_file():
-        raise FlycompileError(f"evaluate: no checkpoint at {checkpoint}")
-    agent = PPO.load(checkpoint, device="cpu")
-    env = ImitationEnv(model, cfg.motion, TaskOptions(**_task_kwargs(cfg)), seed=seed)
-    obs, _ = env.reset(start_frame=start_frame, noise=cfg.rollout_noise)
-    rec = {k: [] for k in ("t", "q", "qd", "q_ref", "qd_ref", "excitation", "activation", "force", "reward", "xpos",
-                           "xpos_ref")}
-
-    def record(u, r):
-        k = env.frame
-        rec["t"].append(env.reference.t[k])
-        rec["q"].append(env.data.qpos[env.qi].copy()), rec["qd"].append(env.data.qvel[env.vi].copy())
-        rec["q_ref"].append(env.reference.q[k]), rec["qd_ref"].append(env.reference.qd[k])
-        rec["excitation"].append(np.array(u, dtype=float)), rec["activation"].append(env.activation().copy())
-        rec["force"].append(env.muscle_force().copy()), rec["reward"].append(r)
-        rec["xpos"].append(env.body_positions().copy()), rec["xpos_ref"].append(env.reference.xpos[k])
-
-    record(np.zeros(env.n_muscles), float("nan"))
-    done = False
-    while not done:
-        u = agent.predict(obs, deterministic=True)[0]
-        obs, r, done, _, _ = env.step(u)
-        record(np.clip(u, 0, 1), r)
-    out = {k: np.array(v) for k, v in rec.items()}
-    out["dof_names"], out["muscle_names"] = env.dof_names, env.muscle_names
-    return out
-
-
-def write_rollout(tr: dict, outdir: Path, prefix: str = "rollout") -> list[Path]:
-    """trajectory CSV (angles, reference, excitations, activations, forces, reward) and two plots."""
-    dofs, mus = tr["dof_names"], tr["muscle_names"]
-    header = (["time_s", "reward"] + [f"q_{d}" for d in dofs] + [f"qref_{d}" for d in dofs] + [f"qd_{d}" for d in dofs]
-              + [f"qdref_{d}" for d in dofs] + [f"u_{m}" for m in mus] + [f"a_{m}" for m in mus] + [f"F_{m}" for m in mus])
-    rows = [[t, r, *q, *qr, *qd, *qdr, *u, *a, *f] for t, r, q, qr, qd, qdr, u, a, f in zip(
-        tr["t"], tr["reward"], tr["q"], tr["q_ref"], tr["qd"], tr["qd_ref"], tr["excitation"], tr["activation"], tr["force"])]
-    outdir.mkdir(parents=True, exist_ok=True)
-    paths = [outdir / f"{prefix}.csv"]
-    write_csv(paths[0], header, rows)
-    paths += plot_rollout(tr, outdir, prefix)
-    return paths
-
-
-def plot_rollout(tr: dict, outdir: Path, prefix: str, title: str = "") -> list[Path]:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    dofs, mus = tr["dof_names"], tr["muscle_names"]
-    fig, axs = plt.subplots(len(dofs), 1, figsize=(7, 1.4 * len(dofs)), sharex=True)
-    for j, ax in enumerate(np.atleast_1d(axs)):
-        ax.plot(tr["t"], np.degrees(tr["q_ref"][:, j]), "k--", lw=1, label="reference")
-        ax.plot(tr["t"], np.degrees(tr["q"][:, j]), "C0", lw=1.2, label="policy")
-        ax.set_ylabel(dofs[j].replace("joint_", "") + " (°)", fontsize=7)
-        ax.tick_params(labelsize=7)
-    np.atleast_1d(axs)[0].legend(fontsize=7, loc="upper right")
-    np.atleast_1d(axs)[-1].set_xlabel("time (s)")
-    fig.suptitle(title or "joint angles: policy vs reference", fontsize=9)
-    fig.tight_layout()
-    p1 = outdir / f"{prefix}_joints.png"
-    fig.savefig(p1, dpi=110, metadata={"Software": None})
-    plt.close(fig)
-    fig, ax = plt.subplots(figsize=(7, 4))
-    im = ax.imshow(tr["activation"].T, aspect="auto", origin="lower", vmin=0, vmax=1, cmap="viridis",
-                   extent=[tr["t"][0], tr["t"][-1], -0.5, len(mus) - 0.5])
-    ax.set_yticks(range(len(mus)), [m[:28] for m in mus], fontsize=6)
-    ax.set_xlabel("time (s)")
-    fig.colorbar(im, ax=ax, label="activation")
-    fig.tight_layout()
-    p2 = outdir / f"{prefix}_activation.png"
-    fig.savefig(p2, dpi=110, metadata={"Software": None})
-    plt.close(fig)
-    return [p1, p2]
 
 
 def rollout(model, cfg: ImitateConfig, outdir: Path, checkpoint: Path) -> dict:

@@ -48,7 +48,6 @@ import contextlib
 import copy
 import dataclasses
 import math
-import os
 import threading
 import time
 from dataclasses import dataclass, field
@@ -58,6 +57,7 @@ import numpy as np
 
 from flycompile.errors import FlycompileError
 from flycompile.fit.params import ParamSpace, Ranges
+from flycompile.parallel import Pool  # moved to flycompile.parallel; still importable from here
 
 # ----------------------------------------------------------------------------- reference data
 
@@ -532,57 +532,12 @@ def evaluate_chunk(key: str, setup: dict, X) -> EvalResult:
     return out
 
 
-class Pool:
-    """Where chunks run: 'serial', local processes (``workers``) or a Dask scheduler (``address``)."""
-
-    def __init__(self, *, workers: Optional[int] = None, scheduler: Optional[str] = None):
-        self.scheduler = scheduler
-        self.workers = int(workers) if workers else (os.cpu_count() or 1)
-        self._exec = None
-        self._client = None
-        if scheduler:
-            from distributed import Client
-
-            self._client = Client(scheduler)
-            self.workers = max(1, sum(self._client.nthreads().values()))
-        elif self.workers > 1:
-            import multiprocessing as mp
-            from concurrent.futures import ProcessPoolExecutor
-
-            # fork where available: workers start in milliseconds and scripts need no __main__ guard; the
-            # parent holds no MuJoCo threads (MuJoCo steps in the calling thread).  Elsewhere: spawn.
-            ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
-            self._exec = ProcessPoolExecutor(max_workers=self.workers, mp_context=ctx)
-
-    @property
-    def kind(self) -> str:
-        return "dask" if self._client else ("processes" if self._exec else "serial")
-
-    def map(self, key, setup, chunks) -> list:
-        if self._client is not None:
-            fut_setup = self._client.scatter(setup, broadcast=True) if not isinstance(setup, str) else setup
-            futs = [self._client.submit(evaluate_chunk, key, fut_setup, c, pure=False) for c in chunks]
-            return self._client.gather(futs)
-        if self._exec is not None:
-            futs = [self._exec.submit(evaluate_chunk, key, setup, c) for c in chunks]
-            return [f.result() for f in futs]
-        return [evaluate_chunk(key, setup, c) for c in chunks]
-
-    def close(self):
-        if self._exec is not None:
-            self._exec.shutdown(wait=True, cancel_futures=True)
-            self._exec = None
-        if self._client is not None:
-            self._client.close()
-            self._client = None
-
-
 def evaluate_population(pool: Pool, key: str, setup: dict, X) -> EvalResult:
     """Split X into one contiguous chunk per worker, evaluate, and join (results do not depend on the split)."""
     X = np.atleast_2d(X)
     k = max(1, min(pool.workers, len(X)))
     chunks = [c for c in np.array_split(X, k) if len(c)]
-    parts = pool.map(key, setup, chunks)
+    parts = pool.map(evaluate_chunk, chunks, key, setup)
     reasons = []
     for p in parts:
         reasons += list(p.reasons)

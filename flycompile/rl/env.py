@@ -22,8 +22,10 @@ every entry is O(1) over the walking clip:
 =====================  ======  ==========================================================================
 ``qpos``               n_dof   joint angles (rad), unscaled (the foreleg's span -3.2..2.5 rad)
 ``qvel``               n_dof   joint velocities (rad/s) x ``QVEL_SCALE`` = 0.02 (the clip peaks at ~75 rad/s)
-``xpos``               4 x 3   world positions (mm) of the femur, tibia, tibia-tarsus and claw frames
-                               (bodies ``LFFemur, LFTibia, LFTarsus1, LFTarsus5``) minus the position of the
+``xpos``               4 x 3   world positions (mm) of the tracked body frames (``TaskOptions.bodies``; by
+                               default the species data's ``tracked_bodies``, for the foreleg the femur,
+                               tibia, tibia-tarsus and claw frames ``LFFemur, LFTibia, LFTarsus1,
+                               LFTarsus5``: ``specs/drosophila/data/study.yaml``) minus the position of the
                                first moving body's frame (the thorax-coxa joint), unscaled (|x| < 2 mm)
 ``muscle_length``      n_mus   normalised fibre length - 1: (L_MT - l_ts)/l_opt - 1 (rigid tendon, no
                                pennation in the foreleg; the general case uses L_MT - l_ts as well)
@@ -64,10 +66,8 @@ import numpy as np
 from flycompile.errors import FlycompileError
 
 __all__ = ["TaskOptions", "ImitationEnv", "Reference", "kinematic_targets", "imitation_reward", "dm_env",
-           "TRACKED_BODIES", "QVEL_SCALE", "default_motion_path"]
+           "QVEL_SCALE", "default_motion_path", "tracked_bodies"]
 
-#: the femur, tibia, tibia-tarsus and claw frames (the walking clip's ``xpos_*`` bodies)
-TRACKED_BODIES = ("LFFemur", "LFTibia", "LFTarsus1", "LFTarsus5")
 QVEL_SCALE = 0.02
 VEL_CLIP = 5.0
 REWARD_WEIGHTS = (5.0, 5.0, 3.0)  # xpos (1/mm), qpos (1/rad), qvel (s/rad): the paper's
@@ -92,7 +92,8 @@ class TaskOptions:
     physics_dt: float = 1e-4
     noise_variance: float = 0.02
     early_termination: Optional[float] = None
-    bodies: tuple[str, ...] = TRACKED_BODIES
+    #: body frames the reward tracks (None: the species data's ``tracked_bodies``, :func:`tracked_bodies`)
+    bodies: Optional[tuple[str, ...]] = None
     random_start: bool = True
 
     def __post_init__(self):
@@ -110,6 +111,17 @@ class TaskOptions:
     @property
     def n_sub(self) -> int:
         return int(round(1.0 / (self.control_hz * self.physics_dt)))
+
+
+def tracked_bodies(model) -> tuple[str, ...]:
+    """The bodies whose frames the reward tracks: ``tracked_bodies`` of the species study data beside the
+    model's spec (``data/study.yaml``, :func:`flycompile.rl.study.conditions.study_data`)."""
+    from flycompile.rl.study.conditions import study_data
+
+    bodies = study_data(model).tracked_bodies
+    if not bodies:
+        raise FlycompileError(f"{study_data(model).path}: no tracked_bodies; list them or pass TaskOptions(bodies=...)")
+    return tuple(bodies)
 
 
 # ----------------------------------------------------------------------------- reference and reward
@@ -200,8 +212,13 @@ class ImitationEnv:
         from flycompile.sim.actuation import compile_for, make_actuation
         from flycompile.sim.mjmodel import body_ids, dof_indices, qpos_indices
 
-        self.options = opt = options or TaskOptions()
+        opt = options or TaskOptions()
         self.model, self.motion = _load(spec, motion, opt.control_hz)
+        if opt.bodies is None:
+            from dataclasses import replace
+
+            opt = replace(opt, bodies=tracked_bodies(self.model))
+        self.options = opt
         if mjmodel is None:
             mjmodel = compile_for(self.model, opt.actuation, options=CompileOptions(timestep=opt.physics_dt))
         if abs(mjmodel.opt.timestep - opt.physics_dt) > 1e-15:
