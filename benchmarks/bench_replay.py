@@ -98,17 +98,14 @@ def main(argv=None):
     import mujoco
 
     from flycompile import load_model
-    from flycompile.experiments.replay import forward_replay, osim_peer_spec_text
+    from flycompile.experiments.replay import forward_replay, osim_peer
     from flycompile.motion.core import load_motion
     from flycompile.sim.actuation import compile_for
     from flycompile.sim.static_opt import opensim_derivatives
 
     out: dict = {"clip": str(WALKING)}
     base = load_model(FORELEG)
-    with tempfile.TemporaryDirectory() as tmp:
-        peer_spec = Path(tmp) / "foreleg_osim_peer.yaml"
-        peer_spec.write_text(osim_peer_spec_text(FORELEG))
-        peer = load_model(peer_spec)
+    peer = osim_peer(base)
     t0 = time.perf_counter()
     mj_base = compile_for(base, "core")
     out["compile_core_s"] = time.perf_counter() - t0

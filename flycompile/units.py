@@ -85,16 +85,22 @@ class Converter:
         x / factor rounds differently from the forward product, so the floats next to it are tried and
         the one whose forward conversion gives back `x` bit for bit is returned.  A product with a
         factor other than 1 skips some floats (a few per cent of them for 1e-3 or 1e9), so when no spec
-        number gives `x` exactly the one whose conversion is nearest is returned (1 ulp away).
+        number gives `x` exactly the one whose conversion is nearest is returned (1 ulp away, 2 for the
+        conversions of several factors; tests/test_derived.py).  A factor of 1 returns `x` itself.
         """
         forward = getattr(self, kind)
         x = float(x)
         if x == 0.0 or not math.isfinite(x):
             return x
-        guess = x / forward(1.0)
-        candidates = [guess]
-        up = down = guess
-        for _ in range(4):
-            up, down = math.nextafter(up, math.inf), math.nextafter(down, -math.inf)
-            candidates += [up, down]
-        return min(candidates, key=lambda s: (abs(forward(s) - x), abs(s - guess)))
+        return preimage(forward, x, x / forward(1.0))
+
+
+def preimage(forward, x: float, guess: float) -> float:
+    """The float near `guess` (within 4 ulps) whose ``forward(s)`` is nearest `x`: exact when one is; ties go
+    to the one nearest `guess`.  The inverse of a conversion made of floating-point products."""
+    candidates = [guess]
+    up = down = guess
+    for _ in range(4):
+        up, down = math.nextafter(up, math.inf), math.nextafter(down, -math.inf)
+        candidates += [up, down]
+    return min(candidates, key=lambda s: (abs(forward(s) - x), abs(s - guess)))

@@ -216,3 +216,31 @@ def test_fit_with_an_armature_override_writes_it_into_the_fitted_spec(model, tmp
     assert all(d.armature == 5e-4 for d in model.dofs)  # the original spec is untouched
     assert [d.damping for d in fitted.dofs] == [d.damping for d in model.dofs]
     assert [d.range for d in fitted.dofs] == [d.range for d in model.dofs]
+
+
+@pytest.mark.parametrize("armature", [None, 5e-5])
+def test_the_fitted_model_in_memory_is_the_fitted_spec(model, tmp_path, armature):
+    """The fit replays its fitted leg in memory; the fitted spec it writes lowers to exactly that Model."""
+    from flycompile.experiments.fit import FitConfig, _write_specs
+    from flycompile.model.passive import override_passive
+
+    rng = np.random.default_rng(1)
+    values = {}
+    for m in model.muscles[:4]:
+        values[m.name] = {"max_isometric_force": m.max_isometric_force * rng.uniform(0.3, 3),
+                          "max_contraction_velocity": m.max_contraction_velocity * rng.uniform(0.4, 2.4),
+                          "optimal_fiber_length": m.optimal_fiber_length * rng.uniform(0.8, 1.2),
+                          "tendon_slack_length": m.tendon_slack_length * rng.uniform(0.8, 1.2),
+                          "path": [(p.name, p.body, tuple(c + rng.uniform(-5e-3, 5e-3) for c in p.pos)) for p in m.path]}
+    results = {"X": {"values_best": values, "pop_size": 2, "generations": 1, "n_evals": 2}}
+    config = FitConfig.model_validate(_cfg(armature=armature))
+    run_model = override_passive(model, armature=armature)
+    spec, right, fitted = _write_specs(model, run_model, config, results, tmp_path, [1])
+    assert load_model(spec) == fitted
+    assert fitted.muscles[5] == model.muscles[5] and fitted.muscles[0] != model.muscles[0]
+    # the mirror comes from the species data (specs/drosophila/data/contralateral.yaml): LF -> RF
+    assert load_model(right).dof_names[0] == "joint_RFCoxa_yaw"
+    # a spec without that data gets no mirror unless the setting gives one
+    config = FitConfig.model_validate(_cfg(armature=armature, mirror={"plane": "xy", "rename": [["LF", "LX"]]}))
+    _, right, _ = _write_specs(model, run_model, config, results, tmp_path / "m", [1])
+    assert load_model(right).dof_names[0] == "joint_LXCoxa_yaw"

@@ -3,6 +3,7 @@ determinism, the tracking metrics and the instability reports."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -11,7 +12,7 @@ import numpy as np
 import pytest
 
 from flycompile import load_model
-from flycompile.experiments.replay import Replay, forward_replay, osim_peer_spec_text, tracking_metrics
+from flycompile.experiments.replay import Replay, forward_replay, osim_peer, osim_peer_spec_text, tracking_metrics
 from flycompile.motion.core import Motion, load_motion
 from flycompile.motion.sto import read_sto
 
@@ -114,3 +115,5 @@ def test_peer_spec_only_drops_passive_joint_properties(tmp_path):
     for a, b in zip(base.dofs, peer.dofs):
         assert (b.stiffness, b.damping, b.armature) == (0.0, 0.0, 0.0)
         assert (a.name, a.axis, a.range, a.default) == (b.name, b.axis, b.range, b.default)
+    # the peer as a Model transform (what the tests and benchmarks run) is the spec file's Model
+    assert dataclasses.replace(osim_peer(base), source=peer.source) == peer

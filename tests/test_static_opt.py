@@ -35,12 +35,10 @@ def foreleg(foreleg_core):
 @pytest.fixture(scope="module")
 def peer_model(tmp_path_factory):
     """The bundled foreleg without passive joint properties or armature (as the paper's .osim)."""
-    from flycompile.experiments.replay import osim_peer_spec_text
+    from flycompile.experiments.replay import osim_peer
     from flycompile.sim.actuation import compile_for
 
-    spec = tmp_path_factory.mktemp("peer_spec") / "foreleg_osim_peer.yaml"
-    spec.write_text(osim_peer_spec_text(FORELEG))
-    model = load_model(spec)
+    model = osim_peer(load_model(FORELEG))  # in memory (tests/test_replay.py: the same Model as its spec file)
     return model, compile_for(model, "core")
 
 
@@ -319,14 +317,12 @@ def peer(tmp_path_factory, walking):
     pytest.importorskip("opensim")
     if not OSIM.is_file():
         pytest.skip(f"no {OSIM}")
-    from flycompile.experiments.replay import osim_peer_spec_text
+    from flycompile.experiments.replay import osim_peer
     from flycompile.sim.actuation import compile_for
     from flycompile.sim.static_opt import opensim_static_optimization
 
     tmp = tmp_path_factory.mktemp("osim_peer")
-    spec = tmp / "foreleg_osim_peer.yaml"
-    spec.write_text(osim_peer_spec_text(FORELEG))
-    model = load_model(spec)
+    model = osim_peer(load_model(FORELEG))
     assert all(d.stiffness == d.damping == d.armature == 0.0 for d in model.dofs)
     mo = opensim_derivatives(load_motion(WALKING, model))
     inv = inverse_dynamics(model, mo, mjmodel=compile_for(model, "core"))

@@ -12,9 +12,10 @@ the derived spec gives back the transformed Model's numbers (tests/test_derived.
   ``{value, provenance: derived, source}`` (``spring_ref`` as a plain angle: the language has no
   provenance there).  DoFs are matched through the base spec's own ``mirror.rename`` (a mirrored spec's
   Model names its DoFs after the rename, its file before it).
-* :func:`fitted_spec_text`: what the fit changed, per muscle: max isometric force, max contraction
-  velocity, optimal fibre length, tendon slack length as ``{value, provenance: fitted, source}`` and, when
-  a path point moved, the whole ``path`` (every point restated; moved points carry their fitted position).
+* :func:`fitted_spec_text`: what the fit changed, per muscle: max isometric force (as the specific tension
+  when the base states pcsa x specific tension), max contraction velocity, optimal fibre length, tendon
+  slack length as ``{value, provenance: fitted, source}`` and, when a path point moved, the whole ``path``
+  (every point restated; moved points carry their fitted position).
 * :func:`mirror_spec_text`: the contralateral leg, a spec that extends another with ``mirror:`` (the
   paper mirrored its fitted left foreleg to the right); plane and rename are the caller's (species data).
 * :func:`passive_spec_text`: a spec extending the base with passive properties set (a condition).
@@ -139,10 +140,16 @@ def fitted_spec_text(*, base_spec, out_path, name: str, description: str, muscle
     to that mechanics, so the fitted spec carries it.
     """
     cv = spec_converter(base_spec)
+    by_pcsa = {m["name"]: m for m in _raw(base_spec).get("muscles") or []
+               if isinstance(m, dict) and m.get("max_isometric_force") is None and m.get("pcsa") is not None}
     items = []
     for mname, fit in muscles.items():
         d = {"name": mname}
         for key, v in zip(FIELDS, fit["values"]):
+            if key == "max_isometric_force" and mname in by_pcsa:  # the base gives pcsa x specific tension
+                d["specific_tension"] = _quantity(_specific_tension(cv, by_pcsa[mname]["pcsa"], v), "fitted",
+                                                  value_source or source)
+                continue
             d[key] = _quantity(cv.back(KIND[key], v), "fitted", value_source or source)
         if fit.get("path") is not None:
             d["path"] = [{"name": pn, "body": b, "pos": [cv.back("length", c) for c in pos]}
@@ -154,6 +161,15 @@ def fitted_spec_text(*, base_spec, out_path, name: str, description: str, muscle
     if joints:
         doc["joints"] = joints
     return _comment(header) + _dump(doc)
+
+
+def _specific_tension(cv, pcsa, force: float) -> float:
+    """The specific tension that, times the base's `pcsa`, lowers to `force` (a muscle whose force the spec
+    states as pcsa x specific tension keeps that form; its pcsa stays the spec's)."""
+    from flycompile.units import preimage
+
+    a = float(pcsa["value"] if isinstance(pcsa, dict) else pcsa)
+    return preimage(lambda s: cv.force(a * s), float(force), cv.back("force", force) / a)
 
 
 def mirror_spec_text(*, fitted_spec, out_path, name: str, plane: str, rename, header: str = "",
