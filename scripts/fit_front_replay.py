@@ -15,7 +15,6 @@ import argparse
 import csv
 import json
 import sys
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -34,8 +33,8 @@ def main(argv=None):
     from flycompile.fit import checkpoint
     from flycompile.fit.params import Ranges
     from flycompile.fit.problem import EvalSettings, JointEvaluator, Window, load_window
-    from flycompile.model.derived import fitted_spec_text
     from flycompile.model.passive import override_passive
+    from flycompile.model.transforms import set_muscle_values
 
     summary = json.loads((args.fit_dir / "summary.json").read_text())
     cfg = FitConfig.model_validate(summary["config"])
@@ -52,30 +51,26 @@ def main(argv=None):
     best = compromise_index(F, front)
     names = [f"{k}_{d}" for k in ("mse", "one_minus_r") for d in ev.dof_names]
     rows = []
-    with tempfile.TemporaryDirectory() as tmp:
-        for n, i in enumerate(front):
-            vals = decode_candidate(ev, X[i])
-            muscles = {nm: {"values": (v["max_isometric_force"], v["max_contraction_velocity"],
-                                       v["optimal_fiber_length"], v["tendon_slack_length"]), "path": v["path"]}
-                       for nm, v in vals.items()}
-            out = Path(tmp) / f"m{i}.yaml"
-            out.write_text(fitted_spec_text(base_spec=fitted, out_path=out, name="front_member",
-                                            description="front member", muscles=muscles, source="front",
-                                            value_source="front", header="front member"))
-            mdl = load_model(out)
-            row = {"index": int(i), "compromise": int(i == best), **dict(zip(names, map(float, F[i])))}
-            for kind, w in [("walking", walking[0]), ("grooming", grooming[0])]:
-                mo = load_window(mdl, w)
-                r = replay(mdl, mo, timestep=cfg.timestep)
-                tr = r.metrics or {}
-                for d, t in tr.items():
-                    row[f"{kind}_r2_{d}"] = t["r2"]
-                    row[f"{kind}_rmse_over_range_{d}"] = t["rmse_over_range"]
-                row[f"{kind}_so_infeasible"] = len(r.so.infeasible)
-            rows.append(row)
-            ys = [row.get(f"walking_r2_{d}", np.nan) for d in ev.dof_names]
-            print(f"[{n + 1}/{len(front)}] member {i}{' (compromise)' if i == best else ''}: walking R² "
-                  + " ".join(f"{y:.3f}" for y in ys), file=sys.stderr)
+    fitted_model = load_model(fitted)  # each front member: the fitted leg with its muscles, in memory
+    for n, i in enumerate(front):
+        vals = decode_candidate(ev, X[i])
+        muscles = {nm: {"values": (v["max_isometric_force"], v["max_contraction_velocity"],
+                                   v["optimal_fiber_length"], v["tendon_slack_length"]), "path": v["path"]}
+                   for nm, v in vals.items()}
+        mdl = set_muscle_values(fitted_model, muscles)
+        row = {"index": int(i), "compromise": int(i == best), **dict(zip(names, map(float, F[i])))}
+        for kind, w in [("walking", walking[0]), ("grooming", grooming[0])]:
+            mo = load_window(mdl, w)
+            r = replay(mdl, mo, timestep=cfg.timestep)
+            tr = r.metrics or {}
+            for d, t in tr.items():
+                row[f"{kind}_r2_{d}"] = t["r2"]
+                row[f"{kind}_rmse_over_range_{d}"] = t["rmse_over_range"]
+            row[f"{kind}_so_infeasible"] = len(r.so.infeasible)
+        rows.append(row)
+        ys = [row.get(f"walking_r2_{d}", np.nan) for d in ev.dof_names]
+        print(f"[{n + 1}/{len(front)}] member {i}{' (compromise)' if i == best else ''}: walking R² "
+              + " ".join(f"{y:.3f}" for y in ys), file=sys.stderr)
     out = args.out or args.fit_dir / f"front_{args.group}_replay.csv"
     keys = list(dict.fromkeys(k for r in rows for k in r))
     with open(out, "w", newline="") as f:

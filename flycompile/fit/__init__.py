@@ -2,6 +2,7 @@
 
 Owns the pieces of :mod:`flycompile.experiments.fit`: the decision variables and their mapping to
 muscle parameters and path points (:mod:`.params`), the batched SO → FD evaluation of a population
-as a pymoo problem (:mod:`.problem`), per-generation checkpoints (:mod:`.checkpoint`) and the fitted
-spec writer (:mod:`.spec_out`).  pymoo and dask are imported inside the functions that need them.
+as a pymoo problem (:mod:`.problem`) and per-generation checkpoints (:mod:`.checkpoint`).  The fitted spec
+is written by :mod:`flycompile.model.derived`, the pool is :mod:`flycompile.parallel`.  pymoo and dask are
+imported inside the functions that need them.
 """
