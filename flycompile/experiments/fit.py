@@ -420,7 +420,7 @@ def _write_specs(model, run_model, config, results, outdir: Path, seeds):
     if config.armature is not None:  # the muscles were fitted with this armature: the fitted leg keeps it
         joints = passive_joints(base, passive_values(run_model, ("armature",)),
                                 source=f"the armature the fit ran with (flycompile run fit --set armature="
-                                       f"{config.armature!r}; flycompile/passive.py)")
+                                       f"{config.armature!r}; flycompile/model/passive.py)")
         header += f"\nFitted with every DoF's armature set to {config.armature!r} g*mm^2 (restated under joints)."
     name, description = f"{model.name}_fitted", f"{model.description} Muscle parameters fitted (flycompile fit)."
     text = fitted_spec_text(base_spec=base, out_path=out, name=name, description=description,
