@@ -11,8 +11,14 @@ import pytest
 import yaml
 
 from flycompile import load_model
-from flycompile.model.derived import (fitted_spec_text, mirror_spec_text, passive_joints, passive_spec_text,
-                                      spec_converter, write_spec)
+from flycompile.model.derived import (
+    fitted_spec_text,
+    mirror_spec_text,
+    passive_joints,
+    passive_spec_text,
+    spec_converter,
+    write_spec,
+)
 from flycompile.model.ir import Provenance
 from flycompile.model.passive import override_passive, passive_values, set_passive
 from flycompile.model.transforms import set_muscle_values

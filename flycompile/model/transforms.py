@@ -19,7 +19,8 @@ __all__ = ["MUSCLE_VALUES", "set_muscle_values"]
 MUSCLE_VALUES = ("max_isometric_force", "max_contraction_velocity", "optimal_fiber_length", "tendon_slack_length")
 
 
-def set_muscle_values(model: M.Model, muscles: dict, *, provenance: M.Provenance | None = None, **model_fields) -> M.Model:
+def set_muscle_values(model: M.Model, muscles: dict, *, provenance: M.Provenance | None = None,
+                      **model_fields) -> M.Model:
     """A copy of `model` with muscles' parameters (and paths) replaced.
 
     ``muscles``: ``{name: {"values": (F_max, v_max, l_opt, l_ts), "path": [(point, body, pos), ...] or None}}``

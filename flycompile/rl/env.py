@@ -118,10 +118,13 @@ def tracked_bodies(model) -> tuple[str, ...]:
     model's spec (``data/study.yaml``, :func:`flycompile.rl.study.conditions.study_data`)."""
     from flycompile.rl.study.conditions import study_data
 
-    bodies = study_data(model).tracked_bodies
-    if not bodies:
-        raise FlycompileError(f"{study_data(model).path}: no tracked_bodies; list them or pass TaskOptions(bodies=...)")
-    return tuple(bodies)
+    try:
+        data = study_data(model)
+    except FlycompileError as e:
+        raise FlycompileError(f"{e}; or pass TaskOptions(bodies=...)") from None
+    if not data.tracked_bodies:
+        raise FlycompileError(f"{data.path}: no tracked_bodies; list them or pass TaskOptions(bodies=...)")
+    return tuple(data.tracked_bodies)
 
 
 # ----------------------------------------------------------------------------- reference and reward

@@ -58,13 +58,38 @@ Defaults: ``--work results/imitate_study/runs --outdir results/imitate_study``.
 """
 
 from flycompile.rl.study.cli import main
-from flycompile.rl.study.conditions import (CONDITIONS, DATA_FILE, StudyData, check_condition, condition_model,
-                                            condition_overrides, condition_spec, study_data)
+from flycompile.rl.study.conditions import (
+    CONDITIONS,
+    DATA_FILE,
+    StudyData,
+    check_condition,
+    condition_model,
+    condition_overrides,
+    condition_spec,
+    study_data,
+)
 from flycompile.rl.study.layout import DEFAULT_OUTDIR, DEFAULT_WORK, MANIFEST, read_manifest, run_dir, run_state
 from flycompile.rl.study.plots import plot_study
-from flycompile.rl.study.runner import (MUTABLE, RUN_DEFAULTS, checkpoint_interval, plan_study, run_one, run_study,
-                                        status_table)
-from flycompile.rl.study.statistics import EARLY, LATE, WINDOWS, RunData, analyse, collect_runs, compare, holm, window_value
+from flycompile.rl.study.runner import (
+    MUTABLE,
+    RUN_DEFAULTS,
+    checkpoint_interval,
+    plan_study,
+    run_one,
+    run_study,
+    status_table,
+)
+from flycompile.rl.study.statistics import (
+    EARLY,
+    LATE,
+    WINDOWS,
+    RunData,
+    analyse,
+    collect_runs,
+    compare,
+    holm,
+    window_value,
+)
 
 __all__ = ["CONDITIONS", "DATA_FILE", "DEFAULT_OUTDIR", "DEFAULT_WORK", "EARLY", "LATE", "MANIFEST", "MUTABLE",
            "RUN_DEFAULTS", "RunData", "StudyData", "WINDOWS", "analyse", "check_condition", "checkpoint_interval",

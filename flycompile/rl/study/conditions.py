@@ -55,7 +55,8 @@ def read_study_data(path) -> StudyData:
     d = read_sidecar(path)
     p = d.get("passive")
     if not isinstance(p, dict) or not isinstance(p.get("spring_ref"), dict):
-        raise FlycompileError(f"{path}: needs 'passive:' with armature, damping, stiffness and 'spring_ref: {{dof: rad}}'")
+        raise FlycompileError(f"{path}: needs 'passive:' with armature, damping, stiffness and "
+                              "'spring_ref: {dof: rad}'")
     bodies = d.get("tracked_bodies") or ()
     if not isinstance(bodies, (list, tuple)) or not all(isinstance(b, str) for b in bodies):
         raise FlycompileError(f"{path}: tracked_bodies must be a list of body names")
