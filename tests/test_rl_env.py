@@ -167,3 +167,20 @@ def test_dm_env_face():
     assert ts.first() and ts.observation["observations"].shape == e.observation_spec()["observations"].shape
     ts = e.step(np.zeros(15))
     assert ts.mid() or ts.last()
+
+
+def test_tracked_bodies_come_from_the_species_data(tmp_path):
+    """The four foreleg frames are data beside the specs (specs/drosophila/data/study.yaml), not code."""
+    from flycompile import load_model
+    from flycompile.paths import ROOT, default_spec
+    from flycompile.rl.env import tracked_bodies
+
+    assert tracked_bodies(load_model(default_spec())) == ("LFFemur", "LFTibia", "LFTarsus1", "LFTarsus5")
+    other = tmp_path / "two_link.yaml"
+    other.write_text((ROOT / "specs" / "tiny" / "two_link.yaml").read_text())
+    with pytest.raises(FlycompileError, match="TaskOptions"):
+        tracked_bodies(load_model(other))
+    (tmp_path / "data").mkdir()
+    (tmp_path / "data" / "study.yaml").write_text(
+        "passive: {armature: 0.0, damping: 0.0, stiffness: 0.0, spring_ref: {}}\ntracked_bodies: [lower, tip]\n")
+    assert tracked_bodies(load_model(other)) == ("lower", "tip")
