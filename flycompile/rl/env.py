@@ -115,8 +115,8 @@ class TaskOptions:
 
 def tracked_bodies(model) -> tuple[str, ...]:
     """The bodies whose frames the reward tracks: ``tracked_bodies`` of the species study data beside the
-    model's spec (``data/study.yaml``, :func:`flycompile.rl.study.conditions.study_data`)."""
-    from flycompile.rl.study.conditions import study_data
+    model's spec (``data/study.yaml``, :func:`flycompile.rl.species.study_data`)."""
+    from flycompile.rl.species import study_data
 
     try:
         data = study_data(model)
