@@ -14,7 +14,8 @@ jsonschema = pytest.importorskip("jsonschema")
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA_FILES = ("params.yaml", LITERATURE_ROLES)  # a template's parameters; a species' literature roles
-SPECS = sorted(p for p in (ROOT / "specs").rglob("*.yaml") if p.name not in DATA_FILES)
+# species data files (specs/<species>/data/, flycompile.spec.sidecar) and template parameters are not specs
+SPECS = sorted(p for p in (ROOT / "specs").rglob("*.yaml") if p.name not in DATA_FILES and "data" not in p.parent.parts)
 ROLE_FILES = sorted((ROOT / "specs").rglob(LITERATURE_ROLES))
 
 
