@@ -99,7 +99,7 @@ def main(argv=None):
 
     from flycompile import load_model
     from flycompile.experiments.replay import forward_replay, osim_peer
-    from flycompile.motion.core import load_motion
+    from flycompile.motion.formats import load_motion
     from flycompile.sim.actuation import compile_for
     from flycompile.sim.static_opt import opensim_derivatives
 

@@ -34,7 +34,8 @@ sys.path.insert(0, str(ROOT))
 from flycompile import load_model  # noqa: E402
 from flycompile.experiments.ik import InverseKinematics, solve_ik, summarize  # noqa: E402
 from flycompile.io import atomic_write_text  # noqa: E402
-from flycompile.motion.core import flag_on_bounds, load_motion, read_table, save_motion  # noqa: E402
+from flycompile.motion.core import flag_on_bounds
+from flycompile.motion.formats import load_motion, read_table, save_motion  # noqa: E402
 
 REC = Path("data") / "recordings"  # relative to ROOT (main() runs there), so the files name no absolute path
 WALK_CLIP = REC / "walking_flymimic_clip0002.csv"

@@ -124,7 +124,7 @@ def test_static_optimization_refuses_non_finite_torques_with_the_frame():
     from pathlib import Path
 
     from flycompile import load_model
-    from flycompile.motion.core import load_motion
+    from flycompile.motion.formats import load_motion
     from flycompile.sim.dynamics import inverse_dynamics
     from flycompile.sim.static_opt import static_optimization
 

@@ -20,7 +20,7 @@ from flycompile.experiments.ik import (
     summarize,
 )
 from flycompile.model.kinematics import euler_xyz_matrix
-from flycompile.motion.core import load_motion
+from flycompile.motion.formats import load_motion
 
 ROOT = Path(__file__).resolve().parent.parent
 TINY = ROOT / "specs" / "tiny" / "two_link.yaml"

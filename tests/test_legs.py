@@ -302,7 +302,8 @@ def test_replay_of_a_one_leg_motion_on_the_fly_says_to_choose_a_leg(fly, tmp_pat
 
 def test_replay_one_leg_of_the_fly(fly, tmp_path):
     from flycompile.experiments.replay import Replay
-    from flycompile.motion.core import save_motion, smooth_motion
+    from flycompile.motion.core import smooth_motion
+    from flycompile.motion.formats import save_motion
 
     lm = select_leg(fly, "LM")
     t = np.arange(0, 0.05, 0.002)

@@ -10,16 +10,8 @@ import pytest
 
 import flycompile
 from flycompile.errors import FlycompileError
-from flycompile.motion.core import (
-    Motion,
-    MotionError,
-    flag_on_bounds,
-    load_motion,
-    read_csv_table,
-    save_motion,
-    sidecar_path,
-    smooth_motion,
-)
+from flycompile.motion.core import Motion, MotionError, flag_on_bounds, smooth_motion
+from flycompile.motion.formats import load_motion, read_csv_table, save_motion, sidecar_path
 
 ROOT = Path(__file__).resolve().parent.parent
 TINY = ROOT / "specs" / "tiny" / "two_link.yaml"

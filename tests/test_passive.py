@@ -26,7 +26,7 @@ def test_override_rejects_bad_values(foreleg_core, bad):
 
 def test_armature_dominates_inverse_dynamics(foreleg_core):
     """Removing the armature removes its M·qdd share: the ID torque changes by exactly armature·qdd."""
-    from flycompile.motion.core import load_motion
+    from flycompile.motion.formats import load_motion
     from flycompile.sim.dynamics import inverse_dynamics
     from tests._data import ROOT
 

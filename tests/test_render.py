@@ -126,7 +126,7 @@ def test_a_leg_without_meshes_is_drawn_as_sticks():
 
 
 def test_parse_pose(foreleg):
-    from flycompile.motion.core import load_motion
+    from flycompile.motion.formats import load_motion
     from flycompile.viz.scene import parse_pose
 
     assert np.allclose(parse_pose(foreleg, "mid"), foreleg.q_range().mean(axis=1))
@@ -215,7 +215,7 @@ def test_frame_plan():
 
 
 def test_video_frames_are_not_blank_and_move(tmp_path, foreleg):
-    from flycompile.motion.core import load_motion
+    from flycompile.motion.formats import load_motion
     from flycompile.viz.video import VideoSettings, write_video
 
     mo = load_motion(WALKING, foreleg)
@@ -273,7 +273,7 @@ def test_ik_video_shows_the_keypoints(tmp_path, foreleg):
 def test_imitate_evaluate_video(tmp_path, foreleg, monkeypatch):
     """The evaluate path's video, with a synthetic roll-out in place of a trained policy (no torch needed)."""
     from flycompile.experiments import imitate
-    from flycompile.motion.core import load_motion
+    from flycompile.motion.formats import load_motion
 
     mo = load_motion(WALKING, foreleg)
     k = np.arange(0, 40)

@@ -13,7 +13,8 @@ import pytest
 
 from flycompile import load_model
 from flycompile.experiments.replay import Replay, forward_replay, osim_peer, osim_peer_spec_text, tracking_metrics
-from flycompile.motion.core import Motion, load_motion
+from flycompile.motion.core import Motion
+from flycompile.motion.formats import load_motion
 from flycompile.motion.sto import read_sto
 
 ROOT = Path(__file__).resolve().parents[1]

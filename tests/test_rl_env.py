@@ -67,7 +67,7 @@ def test_targets_are_the_kinematic_replay(env):
 @pytest.mark.skipif(not WALK_CSV.is_file(), reason="shared walking CSV not available")
 def test_targets_agree_with_the_papers_xpos(env):
     """The clip's xpos_* (paper's MJCF world: the .osim thorax weld rotated back by +1.57 rad about x)."""
-    from flycompile.motion.core import read_csv_table
+    from flycompile.motion.formats import read_csv_table
 
     tab = read_csv_table(WALK_CSV)
     theirs = np.stack([np.stack([tab.col(f"xpos_{b}_{a}") for a in "xyz"], -1) for b in env.options.bodies], 1)

@@ -11,7 +11,8 @@ import pytest
 from _data import PAPER_OSIM
 
 from flycompile import load_model
-from flycompile.motion.core import Motion, load_motion
+from flycompile.motion.core import Motion
+from flycompile.motion.formats import load_motion
 from flycompile.motion.sto import read_sto, sto_text, write_sto
 from flycompile.sim.dynamics import id_mjmodel, inverse_dynamics
 from flycompile.sim.static_opt import muscle_geometry, muscle_params, opensim_derivatives, static_optimization

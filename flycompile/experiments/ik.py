@@ -140,7 +140,7 @@ def ik_video(model, res: dict, path: Path, setting) -> dict:
 
 def write_results(model, cfg: IKConfig, res: dict, outdir: Path) -> dict:
     """angles.csv, motion_bout<k>.npz, angles.png; returns the summary numbers."""
-    from flycompile.motion.core import save_motion
+    from flycompile.motion.formats import save_motion
 
     outdir = Path(outdir)
     dofs, lms = res["dofs"], res["landmarks"]

@@ -353,7 +353,8 @@ def _plots(outdir: Path, model, out: ReplayOutput) -> None:
 
 
 def load_reference(model, cfg: ReplayConfig):
-    from flycompile.motion.core import Motion, load_motion
+    from flycompile.motion.core import Motion
+    from flycompile.motion.formats import load_motion
     from flycompile.sim.static_opt import opensim_derivatives
 
     if cfg.motion_leg and cfg.leg and cfg.motion_leg != cfg.leg:
@@ -373,7 +374,8 @@ def load_reference(model, cfg: ReplayConfig):
 
 def _motion_for_leg(cfg: ReplayConfig, model):
     """The motion with `motion_leg` replaced by `leg` in its DoF names, in the (one-leg) model's DoF order."""
-    from flycompile.motion.core import Motion, MotionError, load_motion
+    from flycompile.motion.core import Motion, MotionError
+    from flycompile.motion.formats import load_motion
 
     raw = load_motion(cfg.motion, None, columns=cfg.columns)
     names = [n.replace(cfg.motion_leg, cfg.leg) for n in raw.dof_names]
@@ -400,7 +402,8 @@ class Replay(Experiment):
         if config.leg:  # one leg of a multi-leg model (flycompile.model.legs)
             model = select_leg(model, config.leg)
         elif len(roots := leg_roots(model)) > 1:
-            from flycompile.motion.core import MotionError, load_motion
+            from flycompile.motion.core import MotionError
+            from flycompile.motion.formats import load_motion
 
             try:
                 load_motion(config.motion, model, columns=config.columns)

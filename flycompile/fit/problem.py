@@ -94,7 +94,8 @@ def quiet_mujoco_warnings():
 
 
 def load_window(model, w: Window):
-    from flycompile.motion.core import Motion, load_motion
+    from flycompile.motion.core import Motion
+    from flycompile.motion.formats import load_motion
 
     mo = load_motion(w.motion, model)
     t = np.asarray(mo.t)

@@ -12,7 +12,8 @@ AXES = ("x", "y", "z")
 def read_keypoints(path, landmarks, *, leg: str = "", keypoint_columns: Optional[dict] = None,
                    time_column: Optional[str] = "time_s", rate_hz: Optional[float] = None):
     """(t (T,) s, P (T, L, 3) mm, valid (T,) bool) from a keypoint CSV/NPZ; NaN keypoints make a frame invalid."""
-    from flycompile.motion.core import MotionError, Table, _check_time, read_table
+    from flycompile.motion.core import MotionError
+    from flycompile.motion.formats import Table, _check_time, read_table
 
     table = path if isinstance(path, Table) else read_table(path)
     path = table.path

@@ -31,7 +31,7 @@ def solve_ik(model, config: IKSettings | dict, *, rng=None, kin=None) -> dict:
     if len(fitted) < 2:
         raise FlycompileError("ik: need at least two landmarks (an origin and one more)")
     # landmarks reported but not fitted: the model's others that the recording has (chain order kept)
-    from flycompile.motion.core import read_table
+    from flycompile.motion.formats import read_table
 
     table = read_table(cfg.keypoints)
     have = set(table.columns)

@@ -181,7 +181,8 @@ def imitation_reward(xpos, q, qd, ref_xpos, ref_q, ref_qd) -> tuple[float, tuple
 def _load(spec, motion, control_hz: float):
     from flycompile import load_model
     from flycompile.model.ir import Model
-    from flycompile.motion.core import Motion, load_motion
+    from flycompile.motion.core import Motion
+    from flycompile.motion.formats import load_motion
     from flycompile.paths import default_spec
 
     model = spec if isinstance(spec, Model) else load_model(spec if spec is not None else default_spec())

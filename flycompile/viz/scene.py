@@ -82,7 +82,7 @@ def parse_pose(model, pose: str | Sequence[float] | None, frame: Optional[int] =
     if not Path(path).is_file():
         raise FlycompileError(f"pose '{pose}': not 'default', 'mid', 'zero' or an existing motion file "
                               "(e.g. data/motions/walking.npz:120)")
-    from flycompile.motion.core import load_motion
+    from flycompile.motion.formats import load_motion
 
     mo = load_motion(path, model)
     k = 0 if k is None else k

@@ -1,0 +1,472 @@
+"""Reference motions: the `Motion` data class, its file formats (CSV, NPZ), the loader and the writer.
+
+Owns how recorded joint angles become a reference motion for a Model:
+
+* **Column mapping** (explicit): which file column is which of the Model's DoFs, the angle
+  unit (``rad``/``deg``), where time comes from (a time column in s, or a rate in Hz), an
+  optional mask column (non-zero = good sample).  Given as function arguments or in a YAML
+  sidecar next to the data file (``walk.csv`` → ``walk.motion.yaml``, keys as the
+  arguments of :func:`load_motion`).  Without a mapping, columns named exactly like a DoF or
+  ``q_<dof>`` are used.
+* **Resampling** (the paper interpolated 100 Hz video to 500 Hz, Özdil, Ning et al. 2025)
+  and **smooth differentiation**.  Default: an interpolating quintic B-spline per DoF
+  through the good samples (``scipy.interpolate.make_interp_spline``, k = 5, not-a-knot),
+  evaluated with its analytic first and second derivatives.  Why this choice: resampling
+  and differentiation come from one C⁴ curve (qdd is still twice continuously
+  differentiable, which torque-driven replay needs), it reproduces polynomials up to
+  degree 5 exactly and converges as O(h⁶) for smooth signals, and it works on non-uniform
+  time stamps and across masked gaps.  Options: ``smoothing`` (rad RMS) turns it into a
+  quintic smoothing spline (FITPACK ``UnivariateSpline``, s = n·smoothing²) for noisy data;
+  ``derivative="savgol"`` uses a Savitzky–Golay filter (``scipy.signal.savgol_filter``,
+  cubic, window in samples of the output grid) after spline resampling instead;
+  ``interpolant="pchip"`` (shape-preserving cubic Hermite, C¹) never overshoots the samples,
+  for signals that sit on joint bounds (IK output: a quintic through the grooming IK
+  angles leaves the joint ranges by up to 15° between 100 Hz samples).
+* **Masking** (``Motion.mask``: True = good sample).  Bad samples (mask column 0, NaN with
+  ``nan="mask"``, angles sitting on joint bounds with ``mask_on_bounds``) are left out of
+  the spline fit; their angles in the Motion are the spline's interpolation and stay flagged.
+  After resampling, an output sample is bad if either original sample around it is bad.
+* **Errors**: :class:`MotionError` (a FlycompileError) names the file, the line/row and the
+  column: missing column, unknown DoF, non-monotonic time, NaN, non-numeric values.
+* **Writing** (:func:`save_motion`, atomic): ``.npz`` (keys ``format, t, q, qd, qdd, mask,
+  dof_names, provenance``; the zip is written with fixed time stamps so that equal motions
+  give byte-identical files) or ``.csv`` (``time_s, q_<dof>…, qd_<dof>…, qdd_<dof>…, valid``,
+  floats as :func:`flycompile.io.format_float` writes them) plus its ``.motion.yaml`` sidecar, so either reloads with
+  :func:`load_motion`.
+"""
+
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Mapping, Optional
+
+import numpy as np
+
+from flycompile.errors import suggest
+from flycompile.io import atomic_write_bytes, atomic_write_text, csv_text
+from flycompile.motion.core import (
+    ANGLE_UNITS,
+    FORMAT,
+    SIDECAR_KEYS,
+    SIDECAR_SUFFIX,
+    Motion,
+    MotionError,
+    flag_on_bounds,
+    smooth_motion,
+)
+
+# ----------------------------------------------------------------------------- tables (CSV / NPZ)
+
+
+@dataclass(frozen=True)
+class Table:
+    """Named numeric columns read from a file; `line(i)` is where data row i is (for messages)."""
+
+    path: str
+    columns: tuple[str, ...]
+    data: np.ndarray  # (T, C) float, NaN for empty cells
+    first_line: int  # file line of data row 0 (1-based; 0 if the format has no lines)
+
+    def col(self, name: str) -> np.ndarray:
+        return self.data[:, self.columns.index(name)]
+
+    def where(self, row: int) -> str:
+        """'file:LINE: row N' for CSV, 'file: row N' otherwise (rows 1-based)."""
+        if self.first_line:
+            return f"{self.path}:{self.first_line + row}: row {row + 1}"
+        return f"{self.path}: row {row + 1}"
+
+    def require(self, name: str, what: str) -> np.ndarray:
+        if name not in self.columns:
+            raise MotionError(f"{self.path}: {what}: missing column '{name}'. "
+                              + suggest(name, self.columns, "column").split(". ", 1)[-1])
+        return self.col(name)
+
+
+def read_csv_table(path: str | Path) -> Table:
+    """A CSV file with one header row of names; empty cells and 'nan' read as NaN."""
+    path = Path(path)
+    if not path.is_file():
+        raise MotionError(f"no such file: {path}")
+    text = path.read_text(encoding="utf-8-sig")
+    rows = csv.reader(io.StringIO(text))
+    header = None
+    header_line = 0
+    for lineno, row in enumerate(rows, start=1):
+        if row and not row[0].lstrip().startswith("#"):
+            header, header_line = [c.strip() for c in row], lineno
+            break
+    if header is None:
+        raise MotionError(f"{path}: no header row")
+    dup = sorted({c for c in header if header.count(c) > 1})
+    if dup:
+        raise MotionError(f"{path}:{header_line}: duplicate column name(s): {', '.join(dup)}")
+    data = []
+    for r, row in enumerate(rows):
+        line = header_line + 1 + r
+        if not row or (len(row) == 1 and not row[0].strip()):
+            raise MotionError(f"{path}:{line}: row {r + 1}: empty line")
+        if len(row) != len(header):
+            raise MotionError(f"{path}:{line}: row {r + 1}: {len(row)} values, the header has {len(header)} columns")
+        vals = []
+        for c, cell in enumerate(row):
+            s = cell.strip()
+            if not s:
+                vals.append(math.nan)
+                continue
+            try:
+                vals.append(float(s))
+            except ValueError:
+                raise MotionError(f"{path}:{line}: row {r + 1}, column '{header[c]}': not a number ('{s}')") from None
+        data.append(vals)
+    if not data:
+        raise MotionError(f"{path}: no data rows")
+    return Table(path=str(path), columns=tuple(header), data=np.array(data, dtype=float), first_line=header_line + 1)
+
+
+def read_npz_table(path: str | Path, npz=None) -> Table:
+    """An NPZ of equally long 1-D arrays, one per column."""
+    path = Path(path)
+    z = np.load(path, allow_pickle=False) if npz is None else npz
+    names = list(z.files)
+    cols, lengths = [], {}
+    for n in names:
+        a = np.asarray(z[n])
+        if a.ndim != 1:
+            raise MotionError(f"{path}: array '{n}' has shape {a.shape}; a column table needs 1-D arrays "
+                              "(or write the file with save_motion)")
+        cols.append(a.astype(float))
+        lengths[n] = len(a)
+    if len(set(lengths.values())) > 1:
+        raise MotionError(f"{path}: columns have different lengths: {lengths}")
+    if not cols:
+        raise MotionError(f"{path}: no arrays")
+    return Table(path=str(path), columns=tuple(names), data=np.stack(cols, axis=1), first_line=0)
+
+
+def read_table(path: str | Path) -> Table:
+    p = Path(path)
+    if not p.is_file():
+        raise MotionError(f"no such file: {p}")
+    if p.suffix.lower() == ".npz":
+        return read_npz_table(p)
+    return read_csv_table(p)
+
+
+# ----------------------------------------------------------------------------- the loader
+
+
+def sidecar_path(path: str | Path) -> Path:
+    p = Path(path)
+    return p.with_name(p.stem + SIDECAR_SUFFIX)
+
+
+def read_sidecar(path: str | Path) -> dict:
+    """The mapping in a `.motion.yaml` sidecar (unknown keys are errors listing the valid ones)."""
+    import yaml
+
+    p = Path(path)
+    try:
+        d = yaml.safe_load(p.read_text(encoding="utf-8")) or {}
+    except yaml.YAMLError as e:
+        raise MotionError(f"{p}: not valid YAML: {e}") from None
+    if not isinstance(d, dict):
+        raise MotionError(f"{p}: a motion sidecar is a mapping with keys {', '.join(SIDECAR_KEYS)}")
+    for k in d:
+        if k not in SIDECAR_KEYS:
+            raise MotionError(f"{p}: {suggest(str(k), SIDECAR_KEYS, 'key')}")
+    return d
+
+
+def _check_time(table: Table, t: np.ndarray, name: str):
+    bad = np.flatnonzero(~np.isfinite(t))
+    if len(bad):
+        raise MotionError(f"{table.where(int(bad[0]))}, column '{name}': time is NaN")
+    d = np.diff(t)
+    nonmono = np.flatnonzero(~(d > 0))
+    if len(nonmono):
+        i = int(nonmono[0]) + 1
+        raise MotionError(f"{table.where(i)}, column '{name}': time is not increasing "
+                          f"({float(t[i - 1])!r} s on the previous row, then {float(t[i])!r} s)")
+
+
+def load_motion(path: str | Path, model=None, *, columns: Optional[Mapping[str, str]] = None,
+                angle_unit: Optional[str] = None, time_column: Optional[str] = None,
+                rate_hz: Optional[float] = None, mask_column: Optional[str] = None,
+                velocity_columns: Optional[Mapping[str, str]] = None,
+                acceleration_columns: Optional[Mapping[str, str]] = None,
+                sidecar: str | Path | None | bool = None, missing: str = "error", nan: str = "error",
+                mask_on_bounds: Optional[str] = None, bounds_tol: float = 1e-6,
+                resample_hz: Optional[float] = None, derivative: str = "spline",
+                smoothing: Optional[float] = None, savgol_window: int = 11,
+                interpolant: str = "quintic") -> Motion:
+    """Read a reference motion (CSV, NPZ column table, or an NPZ written by :func:`save_motion`).
+
+    The result has the Model's DoF order (``model=None``: the mapping's order).
+
+    columns: {file column: DoF name}; None = the sidecar's, else columns named ``<dof>`` or ``q_<dof>``.
+    angle_unit: "rad" (default) or "deg".  time_column (s) or rate_hz; default column ``time_s``.
+    mask_column: non-zero = good.  velocity_columns / acceleration_columns: {column: DoF}; used
+    as they are (in angle_unit/s, /s²) when no resampling is asked for, instead of spline derivatives.
+    sidecar: path of a YAML mapping; None = ``<stem>.motion.yaml`` if it exists; False = ignore.
+    Arguments given here override the sidecar's values.
+    missing: "error" or "default" (a Model DoF absent from the mapping is held at its default).
+    nan: "error" or "mask" (NaN samples are flagged bad and bridged by the spline).
+    mask_on_bounds: None, "model" (flag samples on the Model's joint range bounds, within
+    bounds_tol rad) or "plateau" (flag a column's repeated extreme values: see :func:`flag_on_bounds`).
+    resample_hz, derivative, smoothing, savgol_window, interpolant: see :func:`smooth_motion`.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise MotionError(f"no such file: {path}")
+    for opt, val, valid in (("missing", missing, ("error", "default")), ("nan", nan, ("error", "mask")),
+                            ("mask_on_bounds", mask_on_bounds, (None, "model", "plateau"))):
+        if val not in valid:
+            raise MotionError(f"{opt}={val!r} is not one of {', '.join(repr(v) for v in valid)}")
+    if path.suffix.lower() == ".npz":
+        z = np.load(path, allow_pickle=False)
+        if "format" in z.files:
+            return _load_motion_npz(path, z, model, missing=missing, resample_hz=resample_hz, derivative=derivative,
+                                    smoothing=smoothing, savgol_window=savgol_window, mask_on_bounds=mask_on_bounds,
+                                    bounds_tol=bounds_tol, interpolant=interpolant)
+        table = read_npz_table(path, z)
+    else:
+        table = read_csv_table(path)
+
+    side: dict = {}
+    if sidecar is not False:
+        sp = Path(sidecar) if sidecar not in (None, True) else sidecar_path(path)
+        if sidecar not in (None, True) and not sp.is_file():
+            raise MotionError(f"no such sidecar file: {sp}")
+        if sp.is_file():
+            side = read_sidecar(sp)
+    columns = columns if columns is not None else side.get("columns")
+    angle_unit = angle_unit or side.get("angle_unit") or "rad"
+    time_column = time_column or side.get("time_column")
+    rate_hz = rate_hz if rate_hz is not None else side.get("rate_hz")
+    mask_column = mask_column or side.get("mask_column")
+    velocity_columns = velocity_columns if velocity_columns is not None else side.get("velocity_columns")
+    acceleration_columns = acceleration_columns if acceleration_columns is not None else side.get("acceleration_columns")
+    if angle_unit not in ANGLE_UNITS:
+        raise MotionError(f"{path}: unknown angle unit '{angle_unit}'. Valid units: {', '.join(ANGLE_UNITS)}")
+    scale = ANGLE_UNITS[angle_unit]
+
+    dofs = list(model.dof_names) if model is not None else None
+    # the mapping column -> DoF
+    if columns is None:
+        if dofs is None:
+            raise MotionError(f"{path}: give a column mapping (columns={{column: dof}}) or a model")
+        columns = {}
+        for d in dofs:
+            for c in (d, f"q_{d}"):
+                if c in table.columns:
+                    columns[c] = d
+                    break
+        if not columns:
+            raise MotionError(f"{path}: no column is named like a DoF of '{model.name}' (<dof> or q_<dof>) and no "
+                              f"mapping was given. DoFs: {', '.join(dofs)}; columns: {', '.join(table.columns)}")
+    columns = dict(columns)
+
+    def check_map(mp: Mapping[str, str], what: str):
+        for col, dof in mp.items():
+            if dofs is not None and dof not in dofs:
+                raise MotionError(f"{path}: {what} maps column '{col}' to an {suggest(dof, dofs, 'DoF')}")
+            table.require(col, f"{what} for DoF '{dof}'")
+        seen: dict[str, str] = {}
+        for col, dof in mp.items():
+            if dof in seen:
+                raise MotionError(f"{path}: {what}: DoF '{dof}' is mapped twice (columns '{seen[dof]}' and '{col}')")
+            seen[dof] = col
+
+    check_map(columns, "the column mapping")
+    order = dofs if dofs is not None else list(columns.values())
+    by_dof = {d: c for c, d in columns.items()}
+    absent = [d for d in order if d not in by_dof]
+    if absent and missing == "error":
+        raise MotionError(f"{path}: no column for DoF(s) {', '.join(absent)} of '{model.name}'; map them "
+                          "(columns={column: dof}) or pass missing='default' to hold them at their defaults")
+
+    # time
+    if time_column is None and rate_hz is None:
+        if "time_s" not in table.columns:
+            raise MotionError(f"{path}: no time: give time_column (s) or rate_hz (no column 'time_s')")
+        time_column = "time_s"
+    if time_column is not None:
+        t = table.require(time_column, "the time column").copy()
+        _check_time(table, t, time_column)
+    else:
+        if not rate_hz > 0:
+            raise MotionError(f"{path}: rate_hz must be > 0, got {rate_hz!r}")
+        t = np.arange(len(table.data)) / float(rate_hz)
+
+    T = len(t)
+    q = np.empty((T, len(order)))
+    mask = np.ones(T, dtype=bool)
+    for j, d in enumerate(order):
+        if d in by_dof:
+            col = by_dof[d]
+            v = table.col(col) * scale
+            bad = np.flatnonzero(~np.isfinite(v))
+            if len(bad):
+                if nan == "error":
+                    raise MotionError(f"{table.where(int(bad[0]))}, column '{col}': NaN (empty or 'nan'); "
+                                      f"{len(bad)} such row(s). Fix the file or pass nan='mask'")
+                mask[bad] = False
+            q[:, j] = v
+        else:
+            q[:, j] = model.dof(d).default
+    if mask_column:
+        m = table.require(mask_column, "the mask column")
+        bad = np.flatnonzero(~np.isfinite(m))
+        if len(bad):
+            raise MotionError(f"{table.where(int(bad[0]))}, column '{mask_column}': NaN in the mask column")
+        mask &= m != 0
+    n_mask_file = int((~mask).sum())
+    n_bounds = 0
+    if mask_on_bounds:
+        on = _bounds_flags(q, order, model, mask_on_bounds, bounds_tol, path)
+        n_bounds = int((on & mask).sum())
+        mask &= ~on
+
+    prov = {"file": str(path), "columns": columns, "angle_unit": angle_unit,
+            "time": f"column '{time_column}'" if time_column else f"rate {rate_hz!r} Hz",
+            "bad_samples_from_file": n_mask_file, "bad_samples_on_bounds": n_bounds,
+            "held_at_default": absent}
+    if side:
+        prov["sidecar"] = side.get("provenance", "")
+    if (velocity_columns or acceleration_columns) and resample_hz is None:
+        motion = smooth_motion(t, q, dof_names=order, mask=mask, derivative=derivative, smoothing=smoothing,
+                               savgol_window=savgol_window, interpolant=interpolant, source=str(path), provenance=prov)
+        qd, qdd = np.array(motion.qd), np.array(motion.qdd)
+        for mp, arr, what in ((velocity_columns, qd, "velocity_columns"), (acceleration_columns, qdd, "acceleration_columns")):
+            if not mp:
+                continue
+            check_map(mp, what)
+            for col, d in mp.items():
+                arr[:, order.index(d)] = table.col(col) * scale
+            prov[what] = dict(mp)
+        return Motion(t=motion.t, q=motion.q, qd=qd, qdd=qdd, mask=motion.mask, dof_names=motion.dof_names,
+                      source=str(path), provenance=motion.provenance)
+    return smooth_motion(t, q, dof_names=order, mask=mask, resample_hz=resample_hz, derivative=derivative,
+                         smoothing=smoothing, savgol_window=savgol_window, interpolant=interpolant,
+                         source=str(path), provenance=prov)
+
+
+def _bounds_flags(q, order, model, how, tol, path) -> np.ndarray:
+    if how == "model":
+        if model is None:
+            raise MotionError(f"{path}: mask_on_bounds='model' needs a model")
+        return flag_on_bounds(q, bounds=[model.dof(d).range for d in order], tol=tol)
+    return flag_on_bounds(q, bounds=None, tol=tol)
+
+
+def _load_motion_npz(path, z, model, *, missing, resample_hz, derivative, smoothing, savgol_window,
+                     mask_on_bounds, bounds_tol, interpolant) -> Motion:
+    fmt = str(z["format"])
+    if fmt != FORMAT:
+        raise MotionError(f"{path}: unknown motion format '{fmt}' (this flycompile reads {FORMAT})")
+    need = ("t", "q", "qd", "qdd", "mask", "dof_names")
+    for k in need:
+        if k not in z.files:
+            raise MotionError(f"{path}: missing array '{k}' (a {FORMAT} file has {', '.join(need)})")
+    names = [str(x) for x in z["dof_names"]]
+    t, q, qd, qdd, mask = (np.asarray(z[k]) for k in ("t", "q", "qd", "qdd", "mask"))
+    prov = json.loads(str(z["provenance"])) if "provenance" in z.files else {}
+    table = Table(path=str(path), columns=tuple(["t"]), data=t[:, None], first_line=0)
+    _check_time(table, t, "t")
+    for k, a in (("q", q), ("qd", qd), ("qdd", qdd)):
+        bad = np.argwhere(~np.isfinite(a))
+        if len(bad):
+            r, c = bad[0]
+            raise MotionError(f"{path}: row {r + 1}, {k} of DoF '{names[c]}': NaN")
+    order = names
+    if model is not None:
+        dofs = list(model.dof_names)
+        for n in names:
+            if n not in dofs:
+                raise MotionError(f"{path}: the file has an {suggest(n, dofs, 'DoF')} (model '{model.name}')")
+        absent = [d for d in dofs if d not in names]
+        if absent and missing == "error":
+            raise MotionError(f"{path}: no data for DoF(s) {', '.join(absent)} of '{model.name}'; "
+                              "pass missing='default' to hold them at their defaults")
+        order = dofs
+
+        def reorder(a, fill):
+            out = np.empty((len(t), len(order)))
+            for j, d in enumerate(order):
+                out[:, j] = a[:, names.index(d)] if d in names else fill(d)
+            return out
+
+        q = reorder(q, lambda d: model.dof(d).default)
+        qd = reorder(qd, lambda d: 0.0)
+        qdd = reorder(qdd, lambda d: 0.0)
+    mask = mask.astype(bool)
+    if mask_on_bounds:
+        mask = mask & ~_bounds_flags(q, order, model, mask_on_bounds, bounds_tol, path)
+    if resample_hz is not None or smoothing:
+        return smooth_motion(t, q, dof_names=order, mask=mask, resample_hz=resample_hz, derivative=derivative,
+                             smoothing=smoothing, savgol_window=savgol_window, interpolant=interpolant,
+                             source=str(path), provenance=prov)
+    return Motion(t=t, q=q, qd=qd, qdd=qdd, mask=mask, dof_names=tuple(order), source=str(path), provenance=prov)
+
+
+# ----------------------------------------------------------------------------- the writer
+
+
+def _npz_bytes(arrays: dict) -> bytes:
+    """An .npz (readable by numpy.load) with fixed zip time stamps, so equal arrays give equal bytes."""
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+        for name, arr in arrays.items():
+            info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
+            info.compress_type = zipfile.ZIP_DEFLATED
+            info.external_attr = 0o644 << 16
+            b = io.BytesIO()
+            np.lib.format.write_array(b, np.asarray(arr), allow_pickle=False)
+            zf.writestr(info, b.getvalue(), compresslevel=9)
+    return buf.getvalue()
+
+
+def save_motion(motion: Motion, path: str | Path) -> Path:
+    """Write a Motion atomically as .npz or .csv (+ ``<stem>.motion.yaml`` sidecar); returns the path."""
+    path = Path(path)
+    suffix = path.suffix.lower()
+    prov_json = json.dumps(motion.provenance, sort_keys=True, default=str)
+    if suffix == ".npz":
+        data = _npz_bytes({
+            "format": np.array(FORMAT),
+            "t": motion.t, "q": motion.q, "qd": motion.qd, "qdd": motion.qdd,
+            "mask": motion.mask.astype(bool),
+            "dof_names": np.array(motion.dof_names, dtype=str),
+            "source": np.array(motion.source),
+            "provenance": np.array(prov_json),
+        })
+        return atomic_write_bytes(path, data)
+    if suffix != ".csv":
+        raise MotionError(f"{path}: unknown motion file type '{path.suffix}'. Valid types: .npz, .csv")
+    names = motion.dof_names
+    header = (["time_s"] + [f"q_{d}" for d in names] + [f"qd_{d}" for d in names]
+              + [f"qdd_{d}" for d in names] + ["valid"])
+    rows = ([t, *q, *qd, *qdd, 1 if ok else 0] for t, q, qd, qdd, ok in zip(
+        motion.t.tolist(), motion.q.tolist(), motion.qd.tolist(), motion.qdd.tolist(), motion.mask.tolist()))
+    text = csv_text(header, rows)
+    import yaml
+
+    side = {
+        "columns": {f"q_{d}": d for d in names},
+        "angle_unit": "rad",
+        "time_column": "time_s",
+        "mask_column": "valid",
+        "velocity_columns": {f"qd_{d}": d for d in names},
+        "acceleration_columns": {f"qdd_{d}": d for d in names},
+        "provenance": {"source": motion.source, "notes": prov_json},
+    }
+    atomic_write_text(sidecar_path(path), yaml.safe_dump(side, sort_keys=False, width=120))
+    return atomic_write_text(path, text)
