@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import copy
 import os
-import time
 from pathlib import Path
 
 import numpy as np
@@ -105,13 +104,11 @@ def test_velocity_shape_is_deterministic_and_sensible():
     assert 0.6 < rho < 0.8 and 1.3 < fvmax < 1.4  # MuJoCo's FV must be steeper to follow Millard's slope 5
 
 
-def test_fit_is_deterministic_fast_and_locally_optimal(foreleg):
+def test_fit_is_deterministic_and_locally_optimal(foreleg):
+    """(Its speed is part of the MJCF compile time that benchmarks/bench_compile.py measures, not asserted here.)"""
     model, _ = foreleg
     ranges = length_ranges(model, samples=256, starts=1)
-    t0 = time.perf_counter()
     prm = [native_muscle_params(mu, (ranges[mu.name].min, ranges[mu.name].max)) for mu in model.muscles]
-    elapsed = time.perf_counter() - t0
-    assert elapsed < 0.5, f"fitting {len(prm)} muscles took {elapsed:.3f} s"
     mu = model.muscles[0]
     again = native_muscle_params(mu, (ranges[mu.name].min, ranges[mu.name].max))
     assert again == prm[0]
