@@ -19,7 +19,7 @@ __version__ = "0.1.0"
 def load_model(path: str | Path) -> Model:
     """Load, validate and lower a spec file."""
     loaded = load_spec(path)
-    return lower(loaded.spec, source=str(Path(path).resolve()))
+    return lower(loaded.spec, source=str(Path(path).resolve()), where=loaded.where)
 
 
 def compile_model(model: Model, target: str, options: CompileOptions | None = None) -> Artifact:

@@ -130,12 +130,22 @@ def cmd_check(args) -> int:
 
 
 def cmd_check_muscles(args) -> int:
-    """Native MuJoCo muscle vs the reference Millard core: force error per muscle over its operating range."""
-    from flycompile import load_model
-    from flycompile_mjcf.musclefit import format_report, muscle_fit_report
+    """Engine muscle vs the reference Millard core, from every backend with the optional ``report_muscles`` hook.
 
-    rows = muscle_fit_report(load_model(_spec_path(args.spec)))
-    print(format_report(rows))
+    Today the ``mjcf`` backend's: native MuJoCo muscle vs the core, force error per muscle over its range.
+    """
+    from flycompile import load_model, plugins
+
+    reporters = [(n, be) for n in plugins.available("backend")
+                 if callable(getattr(be := plugins.backend(n), "report_muscles", None))]
+    if not reporters:
+        raise FlycompileError("no installed backend reports its muscles (a backend's optional "
+                              f"report_muscles(model) hook). Installed: {', '.join(plugins.available('backend'))}")
+    model = load_model(_spec_path(args.spec))
+    for i, (name, be) in enumerate(reporters):
+        if len(reporters) > 1:
+            print(("\n" if i else "") + f"{name}:")
+        print(be.report_muscles(model))
     return 0
 
 

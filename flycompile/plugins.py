@@ -2,8 +2,10 @@
 
 Entry-point groups: ``flycompile.backends`` and ``flycompile.experiments``.
 A backend is a class with ``name``, ``suffix`` and ``compile(model, options) -> Artifact``
-(optionally ``check(path) -> str``); built-in backends use only this public API.  The plugin
-contract (backends and experiments, what is public) is documented in docs/plugins.md.
+(optionally ``check(path) -> str``, ``options`` documenting the ``CompileOptions.extra`` settings it
+reads as :class:`Option` s, and hooks found by name such as ``report_muscles(model) -> str``);
+built-in backends use only this public API.  The plugin contract (backends and experiments, what is
+public) is documented in docs/plugins.md.
 """
 
 from __future__ import annotations
@@ -11,9 +13,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
-from typing import ClassVar
+from typing import Any, ClassVar, Mapping
 
-from flycompile.errors import UnknownPluginError
+from flycompile.errors import FlycompileError, UnknownPluginError
 
 GROUPS = {"backend": "flycompile.backends", "experiment": "flycompile.experiments"}
 
@@ -47,11 +49,34 @@ class CompileOptions:
     extra: dict = field(default_factory=dict)
 
 
+@dataclass(frozen=True)
+class Option:
+    """One backend-specific setting of ``CompileOptions.extra``: its default, its valid values (if a fixed set), what it does.
+
+    A backend lists the settings it reads in ``Backend.options`` (name -> Option), so the value set and the
+    default are defined once, by the backend, and other code (the sim layer, the docs) reads them from there.
+    """
+
+    default: Any
+    help: str
+    choices: tuple | None = None
+
+
 class Backend:
     """Base class (optional) for backends."""
 
     name: ClassVar[str]
     suffix: ClassVar[str]
+    options: ClassVar[Mapping[str, Option]] = {}  # the CompileOptions.extra settings this backend reads
+
+    def option(self, options: CompileOptions | None, key: str):
+        """The value of the documented setting `key` in ``options.extra`` (its default when absent), checked against its choices."""
+        opt = self.options[key]
+        value = ((options.extra if options is not None else None) or {}).get(key, opt.default)
+        if opt.choices is not None and value not in opt.choices:
+            raise FlycompileError(f"unknown {key} '{value}' (CompileOptions.extra['{key}']). "
+                                  f"Available: {', '.join(map(str, opt.choices))}")
+        return value
 
     def compile(self, model, options: CompileOptions | None = None) -> Artifact:  # pragma: no cover - interface
         raise NotImplementedError

@@ -48,7 +48,7 @@ import numpy as np
 
 from flycompile.errors import FlycompileError
 from flycompile.fixedorder import apply, mul, norm
-from flycompile.model.ir import GROUND
+from flycompile.model import GROUND
 
 _FD_STEP = 1e-6  # rad; central differences, truncation ~ h^2 * L''' ~ 1e-13 mm
 
@@ -204,7 +204,10 @@ def _zoom(chain: _Chain, starts: np.ndarray, lo: np.ndarray, hi: np.ndarray, sig
     return xb, signs * lb
 
 
-def muscle_length_range(model, muscle, *, samples: int = 1024, starts: int = 3, seed: int = 0,
+SAMPLES, STARTS, SEED = 1024, 3, 0  # the search's defaults (the backend's lengthrange_* options)
+
+
+def muscle_length_range(model, muscle, *, samples: int = SAMPLES, starts: int = STARTS, seed: int = SEED,
                         margin: float = 1e-9, iters: int = 12, zoom_samples: int = 64,
                         shrink: float = 0.3) -> LengthRange:
     """Length range (mm) of one muscle over the box of the joint ranges it spans (see the module docstring)."""

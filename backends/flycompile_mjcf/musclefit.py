@@ -265,11 +265,12 @@ def muscle_fit_report(model, mjmodel=None, *, velocity_fraction: float = VELOCIT
     """
     import mujoco
 
-    if mjmodel is None:
+    if mjmodel is None:  # compiled and loaded by this backend itself, as an outside plugin would
         from flycompile.plugins import CompileOptions
-        from flycompile.sim.mjmodel import compile_mjmodel
+        from flycompile_mjcf import MjcfBackend
 
-        mjmodel = compile_mjmodel(model, options=CompileOptions(extra={"actuation": "native"}))
+        be = MjcfBackend()
+        mjmodel = be.load(be.compile(model, CompileOptions(extra={"actuation": "native"})))
     rows = []
     acts = np.linspace(0.0, 1.0, n_activation)
     for mu in model.muscles:

@@ -48,12 +48,11 @@ import numpy as np
 
 from flycompile.errors import FlycompileError
 from flycompile.fixedorder import apply, mul
-from flycompile.model.ir import GROUND
-from flycompile.model.kinematics import matrix_to_quat
+from flycompile.kinematics import matrix_to_quat
+from flycompile.model import GROUND
+from flycompile_mjcf.options import ACTUATION_MODES
 
 UNITS_TEXT = "length=mm mass=g time=s angle=rad force=uN"
-
-ACTUATION_MODES = ("native", "core")  # CompileOptions.extra["actuation"]; the first is the default
 
 SOLIMPLIMIT = (0.9, 0.95, 0.001, 0.5, 2.0)  # MuJoCo's default solimp, written explicitly
 SITE_SIZE = 0.005  # mm: drawing radius of path-point and landmark sites
@@ -195,7 +194,11 @@ def _site_name(muscle, point) -> str:
 
 
 def _mesh_assets(model, mesh_dir: str):
-    """Unique mesh assets: {(file, scale): (asset name, artifact file name)} and the files' bytes, in body order."""
+    """Unique mesh assets: {(file, scale): (asset name, artifact file name)} and the files' bytes, in body order.
+
+    The files were found when the spec was lowered (``flycompile.model.assets``); ``MeshRef.read`` raises a
+    FlycompileError naming the body if one has gone since.
+    """
     assets: dict[tuple, tuple[str, str]] = {}
     files: dict[str, bytes] = {}
     by_file: dict[str, str] = {}  # source file -> artifact name
@@ -207,15 +210,14 @@ def _mesh_assets(model, mesh_dir: str):
                 continue
             src = Path(ref.file)
             if ref.file not in by_file:
-                if not src.is_file():
-                    raise FlycompileError(f"body '{body.name}': mesh file not found: {ref.file}")
+                data = ref.read(owner=f"body '{body.name}'")
                 fname = src.name
                 k = 2
                 while posixpath.join(mesh_dir, fname) in files:
                     fname = f"{src.stem}_{k}{src.suffix}"
                     k += 1
                 out = posixpath.join(mesh_dir, fname) if mesh_dir else fname
-                files[out] = src.read_bytes()
+                files[out] = data
                 by_file[ref.file] = out
             name = src.stem
             k = 2

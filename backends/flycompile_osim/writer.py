@@ -151,15 +151,14 @@ class _MeshPlan:
         self.by_source: dict[str, str] = {}
         self.files: dict[str, bytes] = {}
 
-    def add(self, source: str, body: str) -> str:
+    def add(self, ref, body: str) -> str:
+        """The artifact name of mesh `ref` (a MeshRef) of `body`; its bytes are read once per source file."""
+        source = ref.file
         key = str(Path(source).resolve())
         if key in self.by_source:
             return self.by_source[key]
         p = Path(source)
-        try:
-            data = p.read_bytes()
-        except OSError as e:
-            raise FileNotFoundError(f"body '{body}': mesh file '{source}' cannot be read ({e.strerror})") from e
+        data = ref.read(owner=f"body '{body}'")  # a FlycompileError naming the body and file if it has gone
         name = str(self.dir / p.name)
         k = 2
         while name in self.files and self.files[name] != data:  # same base name, different mesh
@@ -190,7 +189,7 @@ def _body(objects, body, meshes: _MeshPlan) -> None:
             g = _sub(geom, "Mesh", name=name)
             _sub(g, "socket_frame", "..")
             _sub(g, "scale_factors", vec(m.scale))
-            _sub(g, "mesh_file", meshes.add(m.file, body.name))
+            _sub(g, "mesh_file", meshes.add(m, body.name))
     _sub(b, "mass", fmt(body.mass))
     _sub(b, "mass_center", vec(body.com))
     _sub(b, "inertia", vec(body.inertia))

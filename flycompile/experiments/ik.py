@@ -99,11 +99,11 @@ class MujocoLandmarks:
     def __init__(self, model, landmarks, mjmodel=None):
         import mujoco
 
-        from flycompile.sim.mjmodel import compile_mjmodel, dof_indices, qpos_indices, site_ids
+        from flycompile.sim.mjmodel import dof_indices, mjmodel_for, qpos_indices, site_ids
 
         self.model = model
         self.landmarks = tuple(landmarks)
-        self.m = compile_mjmodel(model, kinematics_only=True) if mjmodel is None else mjmodel
+        self.m = mjmodel_for(model, "kinematics") if mjmodel is None else mjmodel
         self.d = mujoco.MjData(self.m)
         self.qadr = np.array(qpos_indices(self.m, model.dof_names))
         self.vadr = np.array(dof_indices(self.m, model.dof_names))

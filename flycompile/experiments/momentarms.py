@@ -208,17 +208,13 @@ def _use_opensim(setting) -> tuple[bool, str]:
 
 def _compile(model, outdir: Path):
     """Compile with both backends into <outdir>/model/; the MjModel and the .osim path."""
-    import mujoco
-
-    from flycompile import compile_model
+    from flycompile import compile_model, plugins
+    from flycompile.sim.mjmodel import mjmodel_for
 
     mdir = outdir / "model"
-    mj_main = compile_model(model, "mjcf").write(mdir)[0]
+    m = mjmodel_for(model, "native", outdir=mdir)  # the MJCF is kept in the run folder
+    mj_main = mdir / f"{model.name}{plugins.backend('mjcf').suffix}"
     osim_main = compile_model(model, "osim").write(mdir)[0]
-    try:
-        m = mujoco.MjModel.from_xml_path(str(mj_main))
-    except ValueError as e:  # MuJoCo reports compile errors as ValueError
-        raise FlycompileError(f"MuJoCo could not load the compiled model {mj_main}: {e}") from None
     return m, mj_main, osim_main
 
 

@@ -244,14 +244,14 @@ def replay(model, motion, *, mjmodel=None, exponent: float = 2.0, passive_muscle
            progress: bool = False) -> ReplayOutput:
     """The whole pipeline on a Motion (in the Model's DoF order); ``mjmodel`` compiled for `actuation`."""
     from flycompile.plugins import CompileOptions
-    from flycompile.sim.actuation import compile_for
     from flycompile.sim.dynamics import inverse_dynamics
+    from flycompile.sim.mjmodel import mjmodel_for
     from flycompile.sim.static_opt import static_optimization
 
     timings = {}
     if mjmodel is None:
         t0 = time.perf_counter()
-        mjmodel = compile_for(model, actuation, options=CompileOptions(timestep=timestep))
+        mjmodel = mjmodel_for(model, actuation, options=CompileOptions(timestep=timestep))
         timings["compile_s"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     inv = inverse_dynamics(model, motion, mjmodel=mjmodel)

@@ -197,9 +197,9 @@ class JointEvaluator:
         import mujoco
 
         from flycompile.plugins import CompileOptions
-        from flycompile.sim.actuation import CoreForce, compile_for  # noqa: F401  (CoreForce used in forward)
+        from flycompile.sim.actuation import CoreForce  # noqa: F401  (CoreForce used in forward)
         from flycompile.sim.dynamics import inverse_dynamics
-        from flycompile.sim.mjmodel import dof_indices, qpos_indices
+        from flycompile.sim.mjmodel import dof_indices, mjmodel_for, qpos_indices
 
         self.model, self.group, self.settings = model, group, settings
         names = [m.name for m in model.muscles if m.group == group]
@@ -209,7 +209,7 @@ class JointEvaluator:
         self.muscle_names = tuple(names)
         self.space = ParamSpace.build(model, names, ranges)
         self.sub = dataclasses.replace(model, muscles=tuple(model.muscle(n) for n in names))
-        self.mj = compile_for(self.sub, "core", options=CompileOptions(timestep=settings.timestep))
+        self.mj = mjmodel_for(self.sub, "core", options=CompileOptions(timestep=settings.timestep))
         m = self.mj
         n = len(names)
         if m.ntendon != n or m.nu != n:

@@ -41,8 +41,14 @@ class Pose:
 
 @dataclass(frozen=True)
 class MeshRef:
-    file: str  # absolute path of the source mesh
+    file: str  # absolute path of the source mesh (found on lowering: flycompile.model.assets)
     scale: Vec3 = (1.0, 1.0, 1.0)
+
+    def read(self, *, owner: str = "") -> bytes:
+        """The mesh file's bytes (for a backend to copy); a FlycompileError naming `owner` and the file if unreadable."""
+        from flycompile.model.assets import read_mesh
+
+        return read_mesh(self.file, owner=owner)
 
 
 @dataclass(frozen=True)

@@ -1,4 +1,9 @@
-"""Lowering: a validated Spec → the Model (internal units, resolved references, bodies parents-first, welds explicit)."""
+"""Lowering: a validated Spec → the Model (internal units, resolved references, bodies parents-first, welds explicit).
+
+A top-level ``mirror:`` is applied to the Spec first (:func:`flycompile.spec.mirror.mirror_spec`, the one
+reflection, shared with ``include: mirror``), and every mesh file is found here
+(:mod:`flycompile.model.assets`), once, for every backend.
+"""
 
 from __future__ import annotations
 
@@ -6,6 +11,7 @@ import numpy as np
 
 from flycompile.fixedorder import norm
 from flycompile.model import ir as M
+from flycompile.model.assets import check_meshes
 from flycompile.spec.language import Frame, Spec, value_of
 from flycompile.units import Converter
 
@@ -42,7 +48,20 @@ def _order_bodies(spec: Spec) -> list:
     return out
 
 
-def lower(spec: Spec, *, source: str = "") -> M.Model:
+def lower(spec: Spec, *, source: str = "", where=None) -> M.Model:
+    """The Model of a validated `spec` (``mirror:`` applied, meshes found).
+
+    ``where(path) -> Location | None`` (``LoadedSpec.where``) places lowering's input errors, a missing
+    mesh file, at their file:line.
+    """
+    weld_child = M.Pose()
+    if spec.mirror is not None:
+        from flycompile.spec.mirror import mirror_spec, reflected_identity
+
+        translation, rotation = reflected_identity(spec.mirror.plane)
+        weld_child = M.Pose(translation=tuple(translation), rotation_xyz=tuple(rotation))
+        spec = mirror_spec(spec)
+    check_meshes(spec, where=where)
     cv = Converter.of(spec.units)
     joints_by_child = {j.child: j for j in spec.joints}
     bodies, joints = [], []
@@ -59,7 +78,7 @@ def lower(spec: Spec, *, source: str = "") -> M.Model:
         j = joints_by_child.get(b.name)
         if j is None:
             joints.append(M.Joint(name=f"{b.name}_weld", parent=b.parent, child=b.name,
-                                  parent_frame=_pose(b.frame, cv), child_frame=M.Pose()))
+                                  parent_frame=_pose(b.frame, cv), child_frame=weld_child))
             continue
         dofs = []
         for d in j.dofs:
@@ -104,8 +123,4 @@ def lower(spec: Spec, *, source: str = "") -> M.Model:
         gravity=_vec(spec.gravity, cv.acceleration),
         bodies=tuple(bodies), joints=tuple(joints), muscles=tuple(muscles), landmarks=landmarks,
     )
-    if spec.mirror is not None:
-        from flycompile.model.mirror import mirror_model
-
-        model = mirror_model(model, plane=spec.mirror.plane, rename=spec.mirror.rename)
     return model

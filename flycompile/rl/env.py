@@ -197,13 +197,13 @@ class ImitationEnv:
         import mujoco
 
         from flycompile.plugins import CompileOptions
-        from flycompile.sim.actuation import compile_for, make_actuation
-        from flycompile.sim.mjmodel import body_ids, dof_indices, qpos_indices
+        from flycompile.sim.actuation import make_actuation
+        from flycompile.sim.mjmodel import body_ids, dof_indices, mjmodel_for, qpos_indices
 
         self.options = opt = options or TaskOptions()
         self.model, self.motion = _load(spec, motion, opt.control_hz)
         if mjmodel is None:
-            mjmodel = compile_for(self.model, opt.actuation, options=CompileOptions(timestep=opt.physics_dt))
+            mjmodel = mjmodel_for(self.model, opt.actuation, options=CompileOptions(timestep=opt.physics_dt))
         if abs(mjmodel.opt.timestep - opt.physics_dt) > 1e-15:
             raise FlycompileError(f"compiled timestep {mjmodel.opt.timestep} s != physics_dt {opt.physics_dt} s")
         self.mjmodel = m = mjmodel

@@ -71,10 +71,18 @@ import numpy as np
 from flycompile.errors import FlycompileError
 from flycompile.muscle import DEFAULT_CURVES, MillardCurves, MuscleParams, activation_step
 
-__all__ = ["ACTUATION_MODES", "CoreActuation", "CoreForce", "CurveTable", "NativeActuation", "compile_for",
+__all__ = ["ACTUATION_MODES", "CoreActuation", "CoreForce", "CurveTable", "NativeActuation", "compile_for",  # noqa: F822
            "core_params", "make_actuation"]
 
-ACTUATION_MODES = ("core", "native")
+def __getattr__(name: str):
+    # ACTUATION_MODES (public, kept): the modes are the mjcf backend's documented `actuation` values, read
+    # through the plugin registry when asked for (flycompile.sim.mjmodel.actuation_modes), not restated here
+    if name == "ACTUATION_MODES":
+        from flycompile.sim.mjmodel import actuation_modes
+
+        return actuation_modes()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 _CHUNK_STEPS = 256  # physics steps of activation precomputed per activation_step call
 
@@ -318,16 +326,11 @@ class CoreForce:
 
 
 def compile_for(model, actuation: str = "core", *, options=None):
-    """Compile `model` to an ``MjModel`` for the given actuation mode (``CompileOptions.extra['actuation']``)."""
-    import dataclasses
-
-    from flycompile.plugins import CompileOptions
-    from flycompile.sim.mjmodel import compile_mjmodel
+    """Compile `model` to an ``MjModel`` for the given actuation mode (a thin wrapper of :func:`flycompile.sim.mjmodel.mjmodel_for`)."""
+    from flycompile.sim.mjmodel import mjmodel_for
 
     _check_mode(actuation)
-    options = options or CompileOptions()
-    options = dataclasses.replace(options, extra={**(options.extra or {}), "actuation": actuation})
-    return compile_mjmodel(model, options=options)
+    return mjmodel_for(model, actuation, options=options)
 
 
 def make_actuation(model, mjmodel, mode: str = "core", *, batch: int = 1):
@@ -337,8 +340,11 @@ def make_actuation(model, mjmodel, mode: str = "core", *, batch: int = 1):
 
 
 def _check_mode(mode: str) -> None:
-    if mode not in ACTUATION_MODES:
-        raise FlycompileError(f"unknown actuation '{mode}'. Available: {', '.join(ACTUATION_MODES)}")
+    from flycompile.sim.mjmodel import actuation_modes
+
+    modes = actuation_modes()
+    if mode not in modes:
+        raise FlycompileError(f"unknown actuation '{mode}'. Available: {', '.join(modes)}")
 
 
 def _name_ids(mjmodel, obj, names, what: str) -> np.ndarray:

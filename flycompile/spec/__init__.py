@@ -1,5 +1,6 @@
-"""The spec language: the pydantic classes of the YAML (language), positions (yamlpos), extends/include/mirror
-(load), semantic checks (validate), the JSON schema (schema).  May import: plumbing (errors, io, paths, units).
+"""The spec language: the pydantic classes of the YAML (language), positions (yamlpos), extends/include
+(load), reflection and renaming for include/mirror (mirror), semantic checks (validate), the JSON schema (schema).
+May import: plumbing (errors, io, paths, units).
 
 ``flycompile.spec`` re-exports the language (``Spec``, ``Quantity``, ``value_of``, ...), its public path.
 """

@@ -14,10 +14,9 @@ keeps the position where it was written (possibly in another file):
   :class:`flycompile.spec.Include`): the ``attach`` body and its ancestors are
   shared (identical in every include, never renamed or mirrored); the others
   are renamed by regular-expression rules and reflected through a plane of the
-  attach body's frame (positions p' = M p, rotations M R M, inertia M I M, joint
-  axes −M a: the same conjugation as :mod:`flycompile.model.mirror`, so the same joint
-  angles give the mirror-image pose about the attach body).  The file's own
-  lists then override by name, as with ``extends``.
+  attach body's frame (:func:`flycompile.spec.mirror.reflect`, the same reflection as a
+  top-level ``mirror:``, so the same joint angles give the mirror-image pose about the
+  attach body).  The file's own lists then override by name, as with ``extends``.
 """
 
 from __future__ import annotations
@@ -34,6 +33,7 @@ from pydantic import BaseModel
 
 from flycompile.errors import Location, Problem, SpecError, format_path, suggest
 from flycompile.spec.language import Include, Spec
+from flycompile.spec.mirror import reflect, rename_elements
 from flycompile.spec.yamlpos import Locs, load_yaml, locate
 
 #: lists of named elements that `extends:` merges by name
@@ -250,9 +250,6 @@ def load_spec(path: str | Path) -> LoadedSpec:
 
 # ---------------------------------------------------------------- include: composition of specs
 
-_PLANE_AXIS = {"yz": 0, "xz": 1, "xy": 2}  # the coordinate a reflection through the plane negates
-
-
 def _units_of(u) -> dict:
     """Units as written, with the language's defaults filled in (so {length: mm, mass: g} == {..., time: s})."""
     if not isinstance(u, dict):
@@ -284,89 +281,6 @@ class _Renamer:
                 raise SpecError([Problem(("include", self.i, "rename", r), f"invalid replacement {rep!r}: {e}",
                                          self.where("rename", r, 1))]) from None
         return name
-
-
-def _reflect(inc: dict, own_bodies: set, attach, plane: str, where, i: int) -> None:
-    """Reflect the include's own elements in place (validated data) through `plane` of the attach body's frame."""
-    k = _PLANE_AXIS[plane]
-    s = [1.0, 1.0, 1.0]
-    s[k] = -1.0
-    frame_name = attach or "ground"
-
-    def vec(v):
-        return [float(s[c] * v[c]) for c in range(3)]
-
-    def rot(e):
-        # M Rx(a) M = R(-M x, a): each angle flips sign unless it is about the reflected axis
-        return [float(e[c]) if c == k else float(-e[c]) for c in range(3)]
-
-    def pose(f):
-        f = dict(f)
-        if "translation" in f:
-            f["translation"] = vec(f["translation"])
-        if "rotation_xyz" in f:
-            f["rotation_xyz"] = rot(f["rotation_xyz"])
-        return f
-
-    def check_on(body, what):
-        # with `attach`, everything reflected must be expressed in the attach body's frame or below it
-        if attach is not None and body != attach and body not in own_bodies:
-            raise SpecError([Problem(("include", i, "mirror"), f"cannot mirror in the frame of '{frame_name}': {what} "
-                                     f"'{body}', which is neither '{frame_name}' nor below it", where("mirror"))])
-
-    for b in inc.get("bodies") or []:
-        if b["name"] not in own_bodies:
-            continue
-        check_on(b["parent"], f"body '{b['name']}' hangs from")
-        if "com" in b:
-            b["com"] = vec(b["com"])
-        if "inertia" in b:
-            xx, yy, zz, xy, xz, yz = b["inertia"]
-            b["inertia"] = [xx, yy, zz, xy * s[0] * s[1], xz * s[0] * s[2], yz * s[1] * s[2]]
-        if b.get("frame") is not None:
-            b["frame"] = pose(b["frame"])
-        for m in b.get("meshes") or []:
-            m["scale"] = vec(m.get("scale", [1.0, 1.0, 1.0]))
-    for j in inc.get("joints") or []:
-        if j["child"] not in own_bodies:
-            continue
-        for key in ("parent_frame", "child_frame"):
-            if key in j:
-                j[key] = pose(j[key])
-        for d in j["dofs"]:
-            d["axis"] = [-x for x in vec(d["axis"])]
-    for m in inc.get("muscles") or []:
-        for p in m["path"]:
-            check_on(p["body"], f"a path point of muscle '{m['name']}' is on")
-            p["pos"] = vec(p["pos"])
-    for lm in inc.get("landmarks") or []:
-        check_on(lm["body"], f"landmark '{lm['name']}' is on")
-        lm["pos"] = vec(lm.get("pos", [0.0, 0.0, 0.0]))
-
-
-def _rename_all(inc: dict, own_bodies: set, shared: set, rn: _Renamer) -> None:
-    """Rename the include's own elements and their references in place; shared bodies keep their names."""
-    ref = lambda n: n if (n in shared or n == "ground") else rn(n)  # noqa: E731
-    shared_dofs = {d["name"] for j in inc.get("joints") or [] if j["child"] not in own_bodies for d in j["dofs"]}
-    for b in inc.get("bodies") or []:
-        if b["name"] in own_bodies:
-            b["name"], b["parent"] = rn(b["name"]), ref(b["parent"])
-    for j in inc.get("joints") or []:
-        if j["child"] in own_bodies:
-            j["name"], j["parent"], j["child"] = rn(j["name"]), ref(j["parent"]), ref(j["child"])
-            for d in j["dofs"]:
-                d["name"] = rn(d["name"])
-    for m in inc.get("muscles") or []:
-        m["name"] = rn(m["name"])
-        for p in m["path"]:
-            if "name" in p:
-                p["name"] = rn(p["name"])
-            p["body"] = ref(p["body"])
-        for a in m.get("actions") or []:
-            if a["dof"] not in shared_dofs:
-                a["dof"] = rn(a["dof"])
-    for lm in inc.get("landmarks") or []:
-        lm["name"], lm["body"] = rn(lm["name"]), ref(lm["body"])
 
 
 def _with_includes(path: Path, data: dict, locs: Locs, chain: tuple) -> tuple[dict, Locs]:
@@ -424,9 +338,14 @@ def _with_includes(path: Path, data: dict, locs: Locs, chain: tuple) -> tuple[di
                 cur = parent_of[cur]
         own_bodies = set(parent_of) - shared
         if e.mirror is not None:
-            _reflect(inc, own_bodies, e.attach, e.mirror, where, i)
+            def outside(what, _i=i, _e=e):
+                frame = _e.attach or "ground"
+                raise SpecError([Problem(("include", _i, "mirror"), f"cannot mirror in the frame of '{frame}': {what}, "
+                                         f"which is neither '{frame}' nor below it", where("mirror"))])
+
+            reflect(inc, plane=e.mirror, own_bodies=own_bodies, attach=e.attach, outside=outside)
         if e.rename:
-            _rename_all(inc, own_bodies, shared, _Renamer(e.rename, where, i))
+            rename_elements(inc, own_bodies, shared, _Renamer(e.rename, where, i))
         for key in NAMED_LISTS:
             for j, el in enumerate(inc.get(key) or []):
                 name = el.get("name")

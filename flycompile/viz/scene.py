@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import functools
 import math
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional, Sequence
@@ -236,27 +235,20 @@ class LegRenderer:
     def _build(self, model):
         """The compiled MJCF plus a skybox, the view camera and an off-screen buffer of our size."""
         mujoco = self._mj
-        from flycompile import compile_model
-        from flycompile.plugins import CompileOptions
+        from flycompile.sim.mjmodel import mjmodel_for
 
-        art = compile_model(model, "mjcf", CompileOptions(extra={"actuation": "core"}))
-        with tempfile.TemporaryDirectory(prefix="flycompile-render-") as tmp:
-            paths = art.write(Path(tmp))
-            try:
-                spec = mujoco.MjSpec.from_file(str(paths[0]))
-                spec.add_texture(name="flycompile_sky", type=mujoco.mjtTexture.mjTEXTURE_SKYBOX,
-                                 builtin=mujoco.mjtBuiltin.mjBUILTIN_FLAT, rgb1=list(colors.BACKGROUND),
-                                 rgb2=list(colors.BACKGROUND), width=16, height=16)
-                spec.visual.global_.offwidth = max(self.width * self.panels, 64)
-                spec.visual.global_.offheight = max(self.height, 64)
-                # MSAA samples of the off-screen buffer: 4 (MuJoCo's default) costs ~3x the time of 0 with
-                # software OpenGL (measured: 36 vs ~100 ms a 640x480 frame on 2 busy cores)
-                spec.visual.quality.offsamples = self.multisample
-                spec.worldbody.add_camera(name=CAMERA_NAME, fovy=FOVY_DEG)
-                return spec.compile()
-            except ValueError as e:
-                raise FlycompileError(f"MuJoCo could not load the compiled model '{model.name}' for rendering: {e}") \
-                    from None
+        def edit(spec):
+            spec.add_texture(name="flycompile_sky", type=mujoco.mjtTexture.mjTEXTURE_SKYBOX,
+                             builtin=mujoco.mjtBuiltin.mjBUILTIN_FLAT, rgb1=list(colors.BACKGROUND),
+                             rgb2=list(colors.BACKGROUND), width=16, height=16)
+            spec.visual.global_.offwidth = max(self.width * self.panels, 64)
+            spec.visual.global_.offheight = max(self.height, 64)
+            # MSAA samples of the off-screen buffer: 4 (MuJoCo's default) costs ~3x the time of 0 with
+            # software OpenGL (measured: 36 vs ~100 ms a 640x480 frame on 2 busy cores)
+            spec.visual.quality.offsamples = self.multisample
+            spec.worldbody.add_camera(name=CAMERA_NAME, fovy=FOVY_DEG)
+
+        return mjmodel_for(model, "core", edit=edit)
 
     def _style(self):
         mujoco, m = self._mj, self.m
