@@ -29,6 +29,7 @@ from _data import PAPER_OSIM as _PAPER_OSIM
 from lxml import etree
 
 import flycompile as fc
+from flycompile.errors import FlycompileError
 from flycompile.model import kinematics as K
 from flycompile.model.ir import MeshRef
 from flycompile.plugins import CompileOptions
@@ -389,8 +390,9 @@ def test_meshes_copied_and_referenced_relatively(tiny_model, tmp_path):
 
 
 def test_missing_mesh_names_the_body(tiny_model, tmp_path):
+    # an input error (FlycompileError: the CLI exits 1), not an OSError reported as a bug (exit 3)
     model = _with_meshes(tiny_model, {"lower": [tmp_path / "nope.stl"]})
-    with pytest.raises(FileNotFoundError, match="body 'lower'"):
+    with pytest.raises(FlycompileError, match="body 'lower'.*nope.stl"):
         OsimBackend().compile(model)
 
 

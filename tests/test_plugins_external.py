@@ -13,7 +13,6 @@ from __future__ import annotations
 import ast
 import json
 import os
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -31,21 +30,9 @@ DOCS = ROOT / "docs" / "plugins.md"
 
 
 @pytest.fixture(scope="module")
-def site(tmp_path_factory) -> Path:
-    """The plugin distribution installed into a fresh folder (built from a copy: the source tree stays clean)."""
-    if shutil.which("pip") is None and subprocess.run([sys.executable, "-m", "pip", "--version"],
-                                                      capture_output=True, check=False).returncode != 0:
-        pytest.skip("pip is not available")
-    tmp = tmp_path_factory.mktemp("plugin")
-    src = tmp / "src"
-    shutil.copytree(PKG, src, ignore=shutil.ignore_patterns("build", "*.egg-info", "__pycache__"))
-    target = tmp / "site"
-    r = subprocess.run([sys.executable, "-m", "pip", "install", "--quiet", "--no-index", "--no-deps",
-                        "--no-build-isolation", "--target", str(target), str(src)],
-                       capture_output=True, text=True, timeout=300, check=False)
-    assert r.returncode == 0, f"pip could not install tests/plugin_pkg:\n{r.stdout}\n{r.stderr}"
-    assert list(target.glob("flycompile_example_plugin-*.dist-info/entry_points.txt"))
-    return target
+def site(example_plugin_site) -> Path:
+    """The plugin distribution installed into a fresh folder (conftest.py: built from a copy, the source tree stays clean)."""
+    return example_plugin_site
 
 
 def run(paths, *args, cwd):

@@ -48,6 +48,7 @@ def test_extends_resolves_meshes_relative_to_the_file_that_names_them(tmp_path):
     d = yaml.safe_load(TINY.read_text())
     d["bodies"][1]["meshes"] = [{"file": "upper.stl"}]
     (tmp_path / "sub" / "base.yaml").write_text(yaml.safe_dump(d))
+    (tmp_path / "sub" / "upper.stl").write_bytes(b"solid upper\nendsolid upper\n")  # meshes must exist
     (tmp_path / "child.yaml").write_text("extends: sub/base.yaml\nname: c\n")
     m = load_model(tmp_path / "child.yaml")
     assert m.body("upper").meshes[0].file == str((tmp_path / "sub" / "upper.stl").resolve())

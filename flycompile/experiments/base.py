@@ -2,7 +2,8 @@
 
 Pattern from pymoo's Algorithm: a subclass defines ``name``, a pydantic ``Config``
 and ``_run(model, config, rng, outdir) -> dict`` (summary numbers); ``run``
-validates the config (errors name the key and the valid keys), makes the output
+validates the config (errors name the key and the valid keys), checks that the backends the
+experiment ``needs`` are registered, makes the output
 folder, seeds a ``numpy.random.Generator``, times the work and writes
 ``summary.json`` atomically with the provenance of the run, then (unless the run's ``report``
 setting is false) the results folder's self-contained ``report.html`` (:mod:`flycompile.results.report`).
@@ -51,7 +52,20 @@ class Result:
 class Experiment:
     name: ClassVar[str]
     Config: ClassVar[type[ExperimentConfig]] = ExperimentConfig
-    needs: ClassVar[tuple[str, ...]] = ("mjcf",)
+    needs: ClassVar[tuple[str, ...]] = ("mjcf",)  # the backends `run` requires to be registered
+
+    def check_needs(self) -> None:
+        """Raise a FlycompileError naming every backend in ``needs`` that is not registered (and the ones that are)."""
+        from flycompile import plugins
+
+        installed = plugins.available("backend")
+        missing = [n for n in self.needs if n not in installed]
+        if missing:
+            names = ", ".join(f"'{n}'" for n in missing)
+            raise FlycompileError(f"{self.name}: needs the backend{'s' if len(missing) > 1 else ''} {names}, which "
+                                  f"{'are' if len(missing) > 1 else 'is'} not installed (entry-point group "
+                                  f"'{plugins.GROUPS['backend']}'). Installed backends: "
+                                  f"{', '.join(installed) or '(none)'}")
 
     def config(self, values: dict | ExperimentConfig | None) -> ExperimentConfig:
         if isinstance(values, ExperimentConfig):
@@ -80,6 +94,7 @@ class Experiment:
                 raise FlycompileError(f"{self.name}: invalid configuration:\n  setting 'report': must be true or "
                                       f"false, got {value!r}") from None
         cfg = self.config(config)
+        self.check_needs()  # before anything is written
         outdir = Path(outdir)
         outdir.mkdir(parents=True, exist_ok=True)
         rng = np.random.default_rng(seed)

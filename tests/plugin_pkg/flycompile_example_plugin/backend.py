@@ -35,11 +35,9 @@ class JsonBackend(Backend):
         for body in model.bodies:
             for mesh in body.meshes:
                 if mesh.file not in renamed:
-                    src = Path(mesh.file)
-                    if not src.is_file():
-                        raise FlycompileError(f"body '{body.name}': mesh file not found: {src}")
-                    renamed[mesh.file] = f"{mesh_dir}/{src.name}"
-                    files[renamed[mesh.file]] = src.read_bytes()
+                    renamed[mesh.file] = f"{mesh_dir}/{Path(mesh.file).name}"
+                    # MeshRef.read: the bytes, or a FlycompileError naming the body and the file
+                    files[renamed[mesh.file]] = mesh.read(owner=f"body '{body.name}'")
         data = dataclasses.asdict(model)
         for body in data["bodies"]:  # meshes: relative to the main file, as the other backends write them
             for mesh in body["meshes"]:
