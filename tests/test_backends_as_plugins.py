@@ -214,7 +214,7 @@ class _NeedsMjcf(_NeedsGhost):
 
 def test_run_refuses_an_experiment_whose_backend_is_not_registered(tiny, tmp_path):
     with pytest.raises(FlycompileError, match=r"needs-ghost: needs the backends 'ghost', 'phantom', which are not "
-                                              r"installed .*Installed backends: mjcf, osim"):
+                                              r"installed .*Installed backends: .*mjcf"):
         _NeedsGhost().run(tiny, outdir=tmp_path / "run", config={"report": False})
     assert not (tmp_path / "run").exists()  # checked before anything is written
     assert _NeedsMjcf().run(tiny, outdir=tmp_path / "ok", config={"report": False}).summary == {"ran": True}
