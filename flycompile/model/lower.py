@@ -2,7 +2,7 @@
 
 A top-level ``mirror:`` is applied to the Spec first (:func:`flycompile.spec.mirror.mirror_spec`, the one
 reflection, shared with ``include: mirror``), and every mesh file is found here
-(:mod:`flycompile.model.assets`), once, for every backend.
+(:mod:`flycompile.model.assets`; ``load_model`` asks for it), once, for every backend.
 """
 
 from __future__ import annotations
@@ -48,11 +48,13 @@ def _order_bodies(spec: Spec) -> list:
     return out
 
 
-def lower(spec: Spec, *, source: str = "", where=None) -> M.Model:
-    """The Model of a validated `spec` (``mirror:`` applied, meshes found).
+def lower(spec: Spec, *, source: str = "", find_meshes: bool = False, where=None) -> M.Model:
+    """The Model of a validated `spec` (``mirror:`` applied).
 
-    ``where(path) -> Location | None`` (``LoadedSpec.where``) places lowering's input errors, a missing
-    mesh file, at their file:line.
+    ``find_meshes``: check that every mesh file exists (:func:`flycompile.load_model` does, for every spec
+    read from a file; a spec built in code, e.g. by a generator that writes its meshes afterwards, may
+    leave it off; the backends' ``MeshRef.read`` still raises a FlycompileError for a missing file).
+    ``where(path) -> Location | None`` (``LoadedSpec.where``) places a missing mesh at its file:line.
     """
     weld_child = M.Pose()
     if spec.mirror is not None:
@@ -61,7 +63,8 @@ def lower(spec: Spec, *, source: str = "", where=None) -> M.Model:
         translation, rotation = reflected_identity(spec.mirror.plane)
         weld_child = M.Pose(translation=tuple(translation), rotation_xyz=tuple(rotation))
         spec = mirror_spec(spec)
-    check_meshes(spec, where=where)
+    if find_meshes:
+        check_meshes(spec, where=where)
     cv = Converter.of(spec.units)
     joints_by_child = {j.child: j for j in spec.joints}
     bodies, joints = [], []
