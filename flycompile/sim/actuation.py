@@ -74,6 +74,7 @@ from flycompile.muscle import DEFAULT_CURVES, MillardCurves, MuscleParams, activ
 __all__ = ["ACTUATION_MODES", "CoreActuation", "CoreForce", "CurveTable", "NativeActuation", "compile_for",  # noqa: F822
            "core_params", "make_actuation"]
 
+
 def __getattr__(name: str):
     # ACTUATION_MODES (public, kept): the modes are the mjcf backend's documented `actuation` values, read
     # through the plugin registry when asked for (flycompile.sim.mjmodel.actuation_modes), not restated here
