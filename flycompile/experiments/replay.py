@@ -193,15 +193,15 @@ def replay(model, motion, settings: ReplaySettings | None = None, *, mjmodel=Non
     (``armature`` is not applied here: the Model carries it, :func:`flycompile.model.passive.override_passive`.)
     """
     from flycompile.plugins import CompileOptions
-    from flycompile.sim.actuation import compile_for
     from flycompile.sim.dynamics import inverse_dynamics
+    from flycompile.sim.mjmodel import mjmodel_for
     from flycompile.sim.static_opt import static_optimization
 
     s = updated(settings if settings is not None else ReplaySettings(), overrides, what="replay")
     timings = {}
     if mjmodel is None:
         t0 = time.perf_counter()
-        mjmodel = compile_for(model, s.actuation, options=CompileOptions(timestep=s.timestep))
+        mjmodel = mjmodel_for(model, s.actuation, options=CompileOptions(timestep=s.timestep))
         timings["compile_s"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     inv = inverse_dynamics(model, motion, mjmodel=mjmodel)
