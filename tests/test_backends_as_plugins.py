@@ -92,7 +92,7 @@ def _imports(path: Path) -> list[str]:
 # Modules the built-in backends need beyond the table of docs/plugins.md: the reference muscle core (the mjcf
 # backend fits MuJoCo's muscle to it) and the fixed-order products (bytes independent of the CPU).  Proposed for
 # that table; remove from here once it lists them.
-PROPOSED_PUBLIC = {"flycompile.muscle", "flycompile.fixedorder"}
+PROPOSED_PUBLIC: set[str] = set()  # modules a backend may import before docs/plugins.md lists them
 
 
 def test_backends_import_only_the_public_api():

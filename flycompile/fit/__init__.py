@@ -5,4 +5,6 @@ muscle parameters and path points (:mod:`.params`), the batched SO → FD evalua
 as a pymoo problem (:mod:`.problem`) and per-generation checkpoints (:mod:`.checkpoint`).  The fitted spec
 is written by :mod:`flycompile.model.derived`, the pool is :mod:`flycompile.parallel`.  pymoo and dask are
 imported inside the functions that need them.
+
+May import: plumbing, spec, model, muscle, motion, sim, results.
 """

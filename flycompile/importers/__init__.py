@@ -2,6 +2,8 @@
 
 - :mod:`flycompile.importers.osim`: OpenSim 4.x ``.osim`` (lxml only, no opensim);
 - :mod:`flycompile.importers.specyaml`: deterministic, readable YAML for spec data.
+
+May import: plumbing and spec.
 """
 
 from __future__ import annotations

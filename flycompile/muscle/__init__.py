@@ -7,6 +7,8 @@ curves (:mod:`.curves`), the muscle mechanics plus activation dynamics
 (:mod:`.millard`), and the curves as a fast table with the array tendon force that
 simulation steps with (:mod:`.tabulated`, shared by the numpy actuation and the compiled
 step loop in :mod:`flycompile.sim`).  May import: numpy, plumbing, spec, model.
+
+May import: plumbing only (numpy).
 """
 
 from flycompile.muscle.bezier import SegmentedQuinticBezier, corner_control_points, scale_curviness

@@ -5,6 +5,8 @@ May import: plumbing, spec, model, sim, results; never experiments (the study fi
 
 Importing this package registers the gymnasium id if gymnasium is installed (the ``imitate`` extra);
 ``gymnasium.make("flycompile.rl:flycompile/Imitate-v0", ...)`` imports it on demand.
+
+May import: plumbing, spec, model, muscle, motion, sim, results (never experiments: the study finds `imitate` through the registry).
 """
 
 from __future__ import annotations

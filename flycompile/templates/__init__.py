@@ -7,6 +7,8 @@ generated number carries its provenance (``estimated`` when any input is an esti
 registry of templates; each template module owns its parameter schema and its generator.
 
 Templates: ``insect-leg`` (:mod:`flycompile.templates.insect_leg`).
+
+May import: plumbing and spec.
 """
 
 from __future__ import annotations
