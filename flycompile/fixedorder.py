@@ -4,7 +4,7 @@
 for the CPU (``OPENBLAS_CORETYPE``); kernels differ in summation order and in their use of fused
 multiply-add, so the last bits of a product differ between, e.g., the Prescott and Haswell kernels
 of the same wheel.  Compiled model files must be byte-identical on every machine
-(``tests/test_cross_cpu.py``), so everything that reaches them multiplies through these functions:
+(``tests/backends/test_cross_cpu.py``), so everything that reaches them multiplies through these functions:
 numpy's elementwise ``*`` and ``+`` are correctly rounded IEEE operations, applied here in a fixed
 order.  They are for the 3×3/4×4 algebra of kinematics and short inner products; large products
 (inverse dynamics, static optimisation) keep BLAS, whose results no byte comparison depends on.

@@ -86,7 +86,7 @@ class Converter:
         the one whose forward conversion gives back `x` bit for bit is returned.  A product with a
         factor other than 1 skips some floats (a few per cent of them for 1e-3 or 1e9), so when no spec
         number gives `x` exactly the one whose conversion is nearest is returned (1 ulp away, 2 for the
-        conversions of several factors; tests/test_derived.py).  A factor of 1 returns `x` itself.
+        conversions of several factors; tests/model/test_derived.py).  A factor of 1 returns `x` itself.
         """
         forward = getattr(self, kind)
         x = float(x)

@@ -33,7 +33,7 @@ the published .osim (15 muscles, 1–3 DoFs each) and on specs/tiny/two_link.yam
 search (1024 Halton points, 3 starts, 12 zoom iterations) agrees with 4096 Sobol + 4 L-BFGS-B
 starts to < 1e-15 relative (benchmarks/bench_compile.py prints the check), every one of
 10^6 uniform random poses per muscle lies inside the range, and the refinement tightens the
-range by up to 1 % of its span over the best sample alone (interior extremes are common).  tests/test_backend_mjcf.py checks 2000 MuJoCo tendon lengths per model against it.
+range by up to 1 % of its span over the best sample alone (interior extremes are common).  tests/backends/test_backend_mjcf.py checks 2000 MuJoCo tendon lengths per model against it.
 
 Physically the MJCF muscle does *not* depend on how tight the range is: the backend
 derives MuJoCo's ``range`` from the same ``lengthrange`` so that MuJoCo's optimal length

@@ -7,7 +7,7 @@ muscle-curve optimisation against OpenSim (Wang et al. 2022, "MyoSim", ICRA), bu
 (~2 ms per muscle) and reported instead of hidden.
 
 MuJoCo's muscle (``mju_muscleGain``/``mju_muscleBias``, engine_util_misc.c; re-implemented in numpy
-here and checked against MuJoCo in tests/test_musclefit.py) is a fixed family: with
+here and checked against MuJoCo in tests/backends/test_musclefit.py) is a fixed family: with
 ``l = range[0] + (L - lengthrange[0])/L0`` and ``V = v/(L0 vmax)``, the tension is
 ``force·(act·FL(l; lmin, lmax)·FV(V; fvmax) + fpmax·FP(l; lmax))`` (piecewise quadratics), plus the
 tendon damping ``d·v`` the writer adds for Millard's fibre damping.  The core's rigid-tendon Millard
@@ -38,7 +38,7 @@ passive force errors in units of F_max.
   by the actrange clamp): from rest a full excitation gives activation 1 after one step, the exact
   solution 0.62 (benchmarks/bench_actuation.py), one more reason ``core`` is the default.
 
-Documented bounds (tests/test_musclefit.py): every muscle of the bundled foreleg stays within
+Documented bounds (tests/backends/test_musclefit.py): every muscle of the bundled foreleg stays within
 ``RMS_BOUND_PCT`` (5 %) RMS and ``MAX_BOUND_PCT`` (20 %) max error, in % of F_max, over its operating
 domain (measured: 2.3–3.7 % RMS, 8.4–18.4 % max; the largest errors are at slow lengthening, where
 Millard's f_V rises with slope 5 and MuJoCo's with 2.8, and on the ascending limb).  Muscles that sweep

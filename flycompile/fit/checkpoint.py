@@ -7,7 +7,7 @@ mating sees exactly the state an uninterrupted run would), the algorithm's RNG s
 (``numpy.random.Generator.bit_generator.state`` as JSON), the convergence history (per generation:
 evaluations, min of every objective) and the failure log (JSON).  ``restore`` rebuilds a set-up pymoo
 NSGA2 from it; a run resumed after generation k then produces the same populations as one that never
-stopped (tests/test_fit.py checks it).
+stopped (tests/experiments/test_fit.py checks it).
 """
 
 from __future__ import annotations

@@ -19,7 +19,7 @@ kinematics or the muscles):
   constants.  CustomJoint: X_FM = T(p) · R(a1,q1) · R(a2,q2) · R(a3,q3), successive
   (body-fixed) rotations about the TransformAxis axes, translation along axes
   of the parent (F) frame (Sherman et al. 2011, Simbody MobilizedBody::FunctionBased;
-  checked against opensim 4.6 in tests/test_import_osim.py);
+  checked against opensim 4.6 in tests/importers/test_import_osim.py);
 - Coordinates (range, default_value, clamped, locked).  A locked coordinate is
   a fixed rotation at its default value; it is folded away exactly: a constant
   rotation K followed by a free rotation about axis a equals a rotation about

@@ -5,7 +5,7 @@ the fit's muscle values) and run it in memory.  When a changed leg must outlive 
 spec and its mirror; a passive condition or the OpenSim peer kept as a file), this module writes it, and
 it is the only code that writes a spec file from the program.  Every value goes back to the *base spec's
 declared units* with :meth:`flycompile.units.Converter.back`, the inverse of lowering, so that loading
-the derived spec gives back the transformed Model's numbers (tests/test_derived.py, with specs in µm and m).
+the derived spec gives back the transformed Model's numbers (tests/model/test_derived.py, with specs in µm and m).
 
 * :func:`passive_joints`: ``joints:`` entries that restate every DoF of the base spec (``extends`` merges
   joints by name but replaces their ``dofs`` lists) with some passive properties set, each as

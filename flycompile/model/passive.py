@@ -6,7 +6,7 @@ conditions of its imitation-learning study, Fig. 5), while its muscle-parameter 
 Fig. 3–4 were done in OpenSim on the published ``.osim``, which has no armature (OpenSim coordinates
 have none).  The armature is ~500× the leg segments' own rotational inertia about the joints, so it
 dominates inverse dynamics: its share armature·q̈ exceeds the rest of the walking ID torque at the
-median frame (tests/test_passive.py), and the coxa yaw and roll then cannot follow walking.
+median frame (tests/model/test_passive.py), and the coxa yaw and roll then cannot follow walking.
 
 But MuJoCo needs *some* armature: the core's forces are explicit within a 1e-4 s step, and the bare
 segments are so light that the muscles' stiffness and fibre damping make the step unstable.  Measured

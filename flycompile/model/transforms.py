@@ -2,7 +2,7 @@
 
 The fit finds muscle parameters in internal units; :func:`set_muscle_values` makes the fitted leg from
 them without writing and reloading a spec.  The derived spec the fit writes
-(:func:`flycompile.model.derived.fitted_spec_text`) lowers to the same Model (tests/test_fit.py).
+(:func:`flycompile.model.derived.fitted_spec_text`) lowers to the same Model (tests/experiments/test_fit.py).
 Passive DoF properties are :mod:`flycompile.model.passive`; leg selection :mod:`flycompile.model.legs`.
 """
 

@@ -12,7 +12,7 @@ compiled step loop (:mod:`flycompile.sim.steploop`) share, so neither imports th
   :meth:`CoreForce.packed` gives its per-muscle constants in the compiled loop's layout.
 
 Accuracy (measured): the table deviates from the core's Bézier curves by at most 1e-14 per piece; the
-force from :func:`~flycompile.muscle.tendon_force` by 3e-14 F_max (tests/test_actuation.py checks
+force from :func:`~flycompile.muscle.tendon_force` by 3e-14 F_max (tests/sim/test_actuation.py checks
 < 1e-12).  May import: numpy and :mod:`flycompile.muscle`.
 """
 

@@ -46,7 +46,7 @@ Conventions and why:
   shared normalised curves (f_L, f_PE, f_V) pre-tabulated by :class:`~flycompile.muscle.tabulated.CurveTable` (degree-5
   piecewise polynomials on Chebyshev nodes, pieces bisected from the Bézier segment joins until they
   match the core's curve to 1e-14, plus the curves' exact linear extensions): measured max deviation
-  from :func:`~flycompile.muscle.tendon_force` 3e-14 F_max (tests/test_actuation.py checks < 1e-12).
+  from :func:`~flycompile.muscle.tendon_force` 3e-14 F_max (tests/sim/test_actuation.py checks < 1e-12).
   Work arrays are preallocated; only small index temporaries are allocated per step, because numpy's
   fancy indexing is ~10× faster than ``np.take(..., out=)`` at these sizes (measured).  One known
   difference: at a fibre length exactly at the minimum with v <= 0 the core clamps (force 0); here the
@@ -57,7 +57,7 @@ Two implementations of the same step: where numba is available (a dependency; ``
 turns it off) :meth:`CoreActuation.step` runs the compiled loop of :mod:`flycompile.sim.steploop` — MuJoCo's
 C ``mj_step1``/``mj_step2`` and a scalar transcription of :class:`CoreForce` and of the activation
 solve, with no Python inside a block of steps; otherwise the numpy loop below.  They agree to
-round-off (tests/test_steploop.py).  Numpy path, measured (benchmarks/bench_actuation.py, foreleg, dt
+round-off (tests/sim/test_steploop.py).  Numpy path, measured (benchmarks/bench_actuation.py, foreleg, dt
 1e-4 s, excitation held 20 steps): one MjData ~23k steps/s core vs ~118k native; 64 MjData in
 lockstep ~86k instance-steps/s core vs ~106k native; a call with ``nstep=1`` costs an extra ~0.1 ms
 (the activation solve), so hold excitations over steps.

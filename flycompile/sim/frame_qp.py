@@ -23,7 +23,7 @@ exactly the tuple of the frames' own solutions.  Two real solvers:
   a new group starts cold, so a candidate's result never depends on its neighbours in a batch).  The
   Hessian is singular on the slacks; DAQP's proximal-point outer iterations handle that exactly
   (``eps_prox`` automatic).  Measured on the 225-frame walking clip of the bundled foreleg: 5–7 ms,
-  against 22–39 ms for PIQP on the batch, and never a higher objective (tests/test_static_opt.py).
+  against 22–39 ms for PIQP on the batch, and never a higher objective (tests/sim/test_static_opt.py).
 * ``piqp``: the batch as one sparse block-diagonal QP by PIQP (Schwan et al. 2023, proximal
   interior point) to 1e-9, the activation bounds as native box constraints.  Kept as the
   cross-check and as the fallback for a frame DAQP does not finish (none on the bundled walking clip).

@@ -17,7 +17,7 @@ The force is the same rigid-tendon Millard equation as :class:`flycompile.muscle
 (Millard et al. 2013, Sec. 2.4; OpenSim 4.6 ``Millard2012EquilibriumMuscle`` with a rigid tendon),
 with the same tabulated curves (:class:`flycompile.muscle.tabulated.CurveTable`, read through its public
 ``lookup``: bucket lookup, Horner) in the same operation order, so it agrees with the numpy kernel to
-round-off (tests/test_steploop.py).  It imports only :mod:`flycompile.muscle.tabulated`, never the
+round-off (tests/sim/test_steploop.py).  It imports only :mod:`flycompile.muscle.tabulated`, never the
 actuation that calls it.
 
 Falls back cleanly: :func:`available` is False when numba is missing, the ``libmujoco`` shared library

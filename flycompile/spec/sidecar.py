@@ -16,7 +16,7 @@ from flycompile.errors import FlycompileError
 
 __all__ = ["DATA_DIR", "find_sidecar", "read_sidecar"]
 
-#: the folder beside the specs that holds their species data (not specs: tests/test_schema_files.py skips it)
+#: the folder beside the specs that holds their species data (not specs: tests/spec/test_schema_files.py skips it)
 DATA_DIR = "data"
 
 

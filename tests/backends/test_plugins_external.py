@@ -23,7 +23,7 @@ import pytest
 import flycompile
 from flycompile.model.kinematics import body_transforms, path_length, point_world
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 PKG = ROOT / "tests" / "plugin_pkg"
 TINY = ROOT / "specs" / "tiny" / "two_link.yaml"
 DOCS = ROOT / "docs" / "plugins.md"

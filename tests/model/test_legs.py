@@ -30,7 +30,7 @@ from flycompile.sim.momentarm import (
 )
 from flycompile.spec.language import Quantity  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 SPECS = ROOT / "specs" / "drosophila"
 LEGS = {"LM": SPECS / "midleg.yaml", "LH": SPECS / "hindleg.yaml"}
 FLY = SPECS / "fly.yaml"

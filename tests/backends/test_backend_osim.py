@@ -10,7 +10,7 @@ Without opensim: byte-identical output, the golden file, passive forces, meshes.
 Golden file: ``tests/golden/two_link.osim`` is the committed output for
 ``specs/tiny/two_link.yaml``.  After an intended change of the writer, regenerate it with
 
-    FLYCOMPILE_REGEN_GOLDEN=1 pytest tests/test_backend_osim.py -k golden
+    FLYCOMPILE_REGEN_GOLDEN=1 pytest tests/backends/test_backend_osim.py -k golden
 
 and review the diff before committing.
 """
@@ -36,7 +36,7 @@ from flycompile.plugins import CompileOptions
 from flycompile_osim import OsimBackend
 from flycompile_osim.writer import rotation_axes
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 TINY = ROOT / "specs" / "tiny" / "two_link.yaml"
 FORELEG = ROOT / "specs" / "drosophila" / "foreleg.yaml"
 GOLDEN = ROOT / "tests" / "golden" / "two_link.osim"

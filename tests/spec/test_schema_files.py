@@ -12,7 +12,7 @@ from flycompile.spec.literature import load_literature_roles
 
 jsonschema = pytest.importorskip("jsonschema")
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 DATA_FILES = ("params.yaml", LITERATURE_ROLES)  # a template's parameters; a species' literature roles
 # species data files (specs/<species>/data/, flycompile.spec.sidecar) and template parameters are not specs
 SPECS = sorted(p for p in (ROOT / "specs").rglob("*.yaml") if p.name not in DATA_FILES and "data" not in p.parent.parts)

@@ -60,7 +60,7 @@ from flycompile.sim.momentarm import (
     sign_violations,
 )
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 FORELEG = Path(os.environ.get("FLYCOMPILE_TEST_FORELEG", ROOT / "specs" / "drosophila" / "foreleg.yaml"))
 if not FORELEG.is_file():
     pytest.skip(f"bundled foreleg spec not found ({FORELEG})", allow_module_level=True)

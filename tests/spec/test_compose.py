@@ -15,7 +15,7 @@ from flycompile.model.kinematics import body_transforms
 from flycompile.sim.momentarm import finite_difference_moment_arms, numpy_lengths
 from flycompile.spec.schema import check_schemas
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 TINY = ROOT / "specs" / "tiny" / "two_link.yaml"
 OWN = ("upper", "lower", "tip")  # the tiny leg's bodies below its base
 

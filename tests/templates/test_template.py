@@ -41,7 +41,7 @@ from flycompile.spec.language import Quantity, StrictModel
 from flycompile.spec.load import load_spec
 from flycompile.templates import insect_leg as T
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 PARAMS = ROOT / "specs" / "stick_insect" / "params.yaml"
 SPEC = ROOT / "specs" / "stick_insect" / "foreleg.yaml"
 FAST = CompileOptions(extra={"lengthrange_samples": 256, "lengthrange_starts": 1})

@@ -17,7 +17,7 @@ from flycompile.motion.core import Motion
 from flycompile.motion.formats import load_motion
 from flycompile.motion.sto import read_sto
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 FORELEG = ROOT / "specs" / "drosophila" / "foreleg.yaml"
 WALKING = ROOT / "data" / "motions" / "walking.npz"
 

@@ -13,7 +13,7 @@ from flycompile.errors import FlycompileError
 from flycompile.motion.core import Motion, MotionError, flag_on_bounds, smooth_motion
 from flycompile.motion.formats import load_motion, read_csv_table, save_motion, sidecar_path
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 TINY = ROOT / "specs" / "tiny" / "two_link.yaml"
 FORELEG = ROOT / "specs" / "drosophila" / "foreleg.yaml"
 REC = ROOT / "data" / "recordings"

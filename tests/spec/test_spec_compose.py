@@ -14,7 +14,7 @@ from flycompile import load_model
 from flycompile.model.kinematics import body_transforms, path_length, point_world
 from flycompile.spec.schema import check_schemas, schemas
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 TINY = ROOT / "specs" / "tiny" / "two_link.yaml"
 
 

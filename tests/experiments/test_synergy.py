@@ -12,7 +12,7 @@ from flycompile import load_model
 from flycompile.experiments.synergy import Synergy, nmf, read_activations, vaf
 from flycompile.results.tables import columns_text
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 FORELEG = ROOT / "specs" / "drosophila" / "foreleg.yaml"
 
 

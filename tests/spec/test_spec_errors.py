@@ -17,7 +17,7 @@ from flycompile import load_spec
 from flycompile.cli import main
 from flycompile.errors import SpecError
 
-TINY = Path(__file__).resolve().parents[1] / "specs" / "tiny" / "two_link.yaml"
+TINY = Path(__file__).resolve().parents[2] / "specs" / "tiny" / "two_link.yaml"
 BASE = yaml.safe_load(TINY.read_text())
 
 

@@ -22,7 +22,7 @@ from flycompile.experiments.ik import (
 from flycompile.model.kinematics import euler_xyz_matrix
 from flycompile.motion.formats import load_motion
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 TINY = ROOT / "specs" / "tiny" / "two_link.yaml"
 FORELEG = ROOT / "specs" / "drosophila" / "foreleg.yaml"
 needs_foreleg = pytest.mark.skipif(not FORELEG.is_file(), reason="bundled foreleg spec not present")

@@ -20,7 +20,7 @@ from flycompile.sim.actuation import compile_for, core_params  # noqa: E402
 from flycompile.sim.forward import NON_FINITE, ExcitationPlan, Instability, check_state  # noqa: E402
 from flycompile.sim.settings import SimSettings, updated  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 TWO_LINK = ROOT / "specs" / "tiny" / "two_link.yaml"
 
 

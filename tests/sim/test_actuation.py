@@ -30,7 +30,7 @@ from flycompile.sim.actuation import (
     make_actuation,
 )
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 TINY = ROOT / "specs" / "tiny" / "two_link.yaml"
 FORELEG = Path(os.environ.get("FLYCOMPILE_TEST_FORELEG", ROOT / "specs" / "drosophila" / "foreleg.yaml"))
 FAST = CompileOptions(extra={"lengthrange_samples": 128, "lengthrange_starts": 1})

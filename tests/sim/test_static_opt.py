@@ -17,7 +17,7 @@ from flycompile.motion.sto import read_sto, sto_text, write_sto
 from flycompile.sim.dynamics import id_mjmodel, inverse_dynamics
 from flycompile.sim.static_opt import muscle_geometry, muscle_params, opensim_derivatives, static_optimization
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 FORELEG = ROOT / "specs" / "drosophila" / "foreleg.yaml"
 WALKING = ROOT / "data" / "motions" / "walking.npz"
 OSIM = PAPER_OSIM
@@ -39,7 +39,7 @@ def peer_model(tmp_path_factory):
     from flycompile.experiments.replay import osim_peer
     from flycompile.sim.actuation import compile_for
 
-    model = osim_peer(load_model(FORELEG))  # in memory (tests/test_replay.py: the same Model as its spec file)
+    model = osim_peer(load_model(FORELEG))  # in memory (tests/experiments/test_replay.py: the same Model as its spec file)
     return model, compile_for(model, "core")
 
 

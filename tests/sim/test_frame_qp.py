@@ -128,7 +128,7 @@ def test_static_optimization_refuses_non_finite_torques_with_the_frame():
     from flycompile.sim.dynamics import inverse_dynamics
     from flycompile.sim.static_opt import static_optimization
 
-    root = Path(__file__).resolve().parents[1]
+    root = Path(__file__).resolve().parents[2]
     model = load_model(root / "specs" / "drosophila" / "foreleg.yaml")
     mo = load_motion(root / "data" / "motions" / "walking.npz", model)
     inv = inverse_dynamics(model, mo)

@@ -28,7 +28,7 @@ def test_armature_dominates_inverse_dynamics(foreleg_core):
     """Removing the armature removes its M·qdd share: the ID torque changes by exactly armature·qdd."""
     from flycompile.motion.formats import load_motion
     from flycompile.sim.dynamics import inverse_dynamics
-    from tests._data import ROOT
+    from _data import ROOT
 
     model, _ = foreleg_core
     mo = load_motion(ROOT / "data" / "motions" / "walking.npz", model)

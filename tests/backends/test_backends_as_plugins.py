@@ -28,7 +28,7 @@ from flycompile.experiments.base import Experiment, ExperimentConfig
 from flycompile.model import MeshRef
 from flycompile.plugins import CompileOptions
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 TINY = ROOT / "specs" / "tiny" / "two_link.yaml"
 DOCS = ROOT / "docs" / "plugins.md"
 FAST = CompileOptions(extra={"lengthrange_samples": 64, "lengthrange_starts": 1})

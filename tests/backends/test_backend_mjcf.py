@@ -4,7 +4,7 @@ agreement with numpy FK and with OpenSim (the issue's promise 2), determinism an
 Golden file: tests/golden/two_link.xml is the MJCF of specs/tiny/two_link.yaml.  After an intended change
 of the output, regenerate it with
 
-    FLYCOMPILE_REGEN_GOLDEN=1 python -m pytest tests/test_backend_mjcf.py -k golden
+    FLYCOMPILE_REGEN_GOLDEN=1 python -m pytest tests/backends/test_backend_mjcf.py -k golden
 
 and review the diff before committing.
 
@@ -34,7 +34,7 @@ from flycompile.model.kinematics import body_transforms, path_length, point_worl
 from flycompile.plugins import CompileOptions  # noqa: E402
 from flycompile_mjcf import MjcfBackend, length_ranges, native_muscle_params  # noqa: E402
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 TINY = ROOT / "specs" / "tiny" / "two_link.yaml"
 FORELEG = Path(os.environ.get("FLYCOMPILE_TEST_FORELEG", ROOT / "specs" / "drosophila" / "foreleg.yaml"))
 OSIM = Path(os.environ.get("FLYCOMPILE_TEST_OSIM", PAPER_OSIM))
@@ -236,7 +236,7 @@ def test_native_muscle_params_map_millard_lengths():
     assert p["range"] == pytest.approx(((0.1 - lts) / lopt, (0.3 - lts) / lopt), rel=1e-14)
     assert p["timeconst"] == (mu.activation_time_constant, mu.deactivation_time_constant)
     assert p["lmin"] < 1 < p["lmax"] and p["fpmax"] > 0 and p["fvmax"] > 1
-    # the curves are fitted to the Millard core (flycompile_mjcf.musclefit, tested in tests/test_musclefit.py):
+    # the curves are fitted to the Millard core (flycompile_mjcf.musclefit, tested in tests/backends/test_musclefit.py):
     # the shared velocity shape scales vmax (L0 = l_opt without pennation), the force stays near F_max
     from flycompile_mjcf.musclefit import velocity_shape
 

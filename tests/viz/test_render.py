@@ -19,7 +19,7 @@ import flycompile
 from flycompile.errors import FlycompileError
 from flycompile.viz import colors
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 FORELEG = ROOT / "specs" / "drosophila" / "foreleg.yaml"
 WALKING = ROOT / "data" / "motions" / "walking.npz"
 W, H = 320, 240

@@ -16,7 +16,7 @@ from flycompile import load_model  # noqa: E402
 from flycompile.fit.params import Ranges  # noqa: E402
 from flycompile.fit.problem import EvalSettings, JointEvaluator, Pool, Window, evaluate_population, static_opt_batch
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 FORELEG = ROOT / "specs" / "drosophila" / "foreleg.yaml"
 WALK = ROOT / "data" / "motions" / "walking.npz"
 GROOM = ROOT / "data" / "motions" / "grooming_bout1.npz"

@@ -23,7 +23,7 @@ from flycompile.model.ir import Provenance
 from flycompile.model.passive import override_passive, passive_values, set_passive
 from flycompile.model.transforms import set_muscle_values
 from flycompile.units import Converter
-from tests._data import ROOT
+from _data import ROOT
 
 TWO_LINK = ROOT / "specs" / "tiny" / "two_link.yaml"
 UNITS = {"um": "{length: um, mass: g, time: s, angle: deg, force: nN}",

@@ -22,7 +22,7 @@ from flycompile.model.lower import lower
 from flycompile.spec.language import Spec
 from flycompile.spec.load import load_spec
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 DROSO = ROOT / "specs" / "drosophila"
 OSIM = DROSO / "source" / "flymimic_best_combined.osim"
 FORELEG = DROSO / "foreleg.yaml"

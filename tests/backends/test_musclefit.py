@@ -36,7 +36,7 @@ from flycompile_mjcf.musclefit import (
 )
 from flycompile_mjcf.writer import tendon_damping  # noqa: E402
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 TINY = ROOT / "specs" / "tiny" / "two_link.yaml"
 FORELEG = Path(os.environ.get("FLYCOMPILE_TEST_FORELEG", ROOT / "specs" / "drosophila" / "foreleg.yaml"))
 
