@@ -2,7 +2,7 @@
 # flycompile.rl (conditions, the task's tracked bodies) for the specs in specs/drosophila/ and the specs that
 # extend them.  Another leg or species brings its own study.yaml beside its specs.
 # Values: the paper's MuJoCo variants (FlyMimic), as listed in the shared data README.
-source: "Özdil, Ning et al. 2025, MuJoCo variants (FlyMimic); ../shared/data/README.md"
+source: "Özdil, Ning et al. 2025, MuJoCo variants (FlyMimic), as listed in the README of the data released with the paper"
 
 # The passive properties of the four conditions (A, AD, ADS, AS), in the Model's internal units.
 passive:

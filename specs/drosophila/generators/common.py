@@ -181,3 +181,11 @@ class Geometry:
             nq = 42 + len(self.Q)
             self._arms[i] = {mu.name: (r[0, n], r[1:42, n], r[42:nq, n], r[nq:, n]) for n, mu in enumerate(self.m.muscles)}
         return self._arms[i]
+
+
+def study_spring_ref() -> dict[str, float]:
+    """Per-DoF spring reference angles (rad) of the paper's MuJoCo variants, from specs/drosophila/data/study.yaml."""
+    from flycompile.spec.sidecar import read_sidecar
+
+    return {str(k): float(v) for k, v in read_sidecar(require(DROSO / "data" / "study.yaml", "the study data"))
+            ["passive"]["spring_ref"].items()}

@@ -63,11 +63,10 @@ PASSIVE_SRC = f"{PAPER}, MuJoCo variants (FlyMimic)"
 
 JOINT_NAMES = {"joint_LFCoxa": "thorax_coxa", "joint_LFTrochanter": "coxa_trochanter", "joint_LFTibia": "femur_tibia"}
 
-# Per-DoF spring reference of the paper's MuJoCo variants (data README), rad, in DoF order; the other passive
-# properties are the same on every DoF (common.PASSIVE).
-SPRING_REF = {"joint_LFCoxa_yaw": -0.11, "joint_LFCoxa_pitch": 0.35, "joint_LFCoxa_roll": 0.5,
-              "joint_LFTrochanter_yaw": -0.1, "joint_LFTrochanter_pitch": -2.8, "joint_LFTrochanter_roll": 0.0,
-              "joint_LFTibia_pitch": 2.0}
+# Per-DoF spring reference of the paper's MuJoCo variants, rad: the species data the imitation study reads too
+# (specs/drosophila/data/study.yaml, stated once there); the other passive properties are the same on every DoF
+# (common.PASSIVE).
+SPRING_REF = common.study_spring_ref()
 
 # (positive name, negative name) of each DoF (common.DIRECTIONS by the foreleg's DoF names); _positive_checks()
 # verifies them on the model and fails otherwise.
