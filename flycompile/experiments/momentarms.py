@@ -1,8 +1,9 @@
 """The `momentarms` experiment: each muscle's moment arm about each DoF over the DoF's range, in MuJoCo and OpenSim.
 
-Owns the sweep protocol, the comparison of the two engines, the sign table (declared actions
-and literature roles against the model) and the experiment's files.  The engine-level
-evaluation lives in :mod:`flycompile.momentarm`.
+Owns the experiment's settings, the compiled models and its files.  The sweep protocol, the
+comparison of the two engines and the sign table (declared actions and literature roles against
+the model) are :mod:`flycompile.analysis.momentarms`; the engine-level evaluation is
+:mod:`flycompile.sim.momentarm`.
 
 Protocols (``protocols``):
 
@@ -40,41 +41,28 @@ sign over the whole swept range in every protocol run.
 from __future__ import annotations
 
 import math
-import re
 import time
 from pathlib import Path
-from types import MappingProxyType
 from typing import Literal, Union
 
 import numpy as np
 from pydantic import Field, field_validator
 
+from flycompile.analysis.momentarms import (  # noqa: F401 - the analysis' names, public here too
+    PROTOCOL_TEXT,
+    PROTOCOLS,
+    Sweeps,
+    analyse,
+    evaluate_sweeps,
+    literature_check,
+    literature_roles,
+    sweep_poses,
+)
 from flycompile.errors import FlycompileError
 from flycompile.experiments.base import Experiment, ExperimentConfig
 from flycompile.io import atomic_write_text
 from flycompile.results.figures import pyplot, save_png
 from flycompile.results.tables import format_float, write_csv
-from flycompile.spec.literature import literature_roles_beside
-
-# Directions of motion and their opposites (a DoF's negative direction is the opposite of its named positive one).
-_OPPOSITE = MappingProxyType({
-    "promotion": "remotion", "remotion": "promotion",
-    "abduction": "adduction", "adduction": "abduction",
-    "flexion": "extension", "extension": "flexion",
-    "anterior rotation": "posterior rotation", "posterior rotation": "anterior rotation",
-    "medial rotation": "lateral rotation", "lateral rotation": "medial rotation",
-    "pronation": "supination", "supination": "pronation",
-    "elevation": "depression", "depression": "elevation",
-})
-_ROLE_WORDS = ("promotion", "remotion", "abduction", "adduction", "rotation", "flexion", "extension",
-               "pronation", "supination", "elevation", "depression")
-_SEGMENTS = ("coxa", "trochanter", "femur", "tibia", "tarsus", "leg")
-
-PROTOCOLS = ("mid", "default")
-PROTOCOL_TEXT = MappingProxyType({
-    "mid": "other DoFs at mid-range (Fig. 3D protocol)",
-    "default": "other DoFs at the default pose",
-})
 
 
 class MomentArmsConfig(ExperimentConfig):
@@ -118,56 +106,6 @@ def _f(x) -> str:
     return format_float(x, nan="")
 
 
-def _sign_label(r: np.ndarray) -> str:
-    if np.all(r > 0):
-        return "+"
-    if np.all(r < 0):
-        return "-"
-    return "mixed"
-
-
-def _sign_changes(r: np.ndarray) -> int:
-    s = np.sign(r)
-    s = s[s != 0]
-    return int(np.count_nonzero(s[1:] != s[:-1]))
-
-
-def _norm_role(text: str) -> str:
-    """'trochanter flexion' → 'flexion', 'femur adduction' → 'adduction' (the segment is implied by the DoF)."""
-    t = text.strip().lower()
-    for seg in _SEGMENTS:
-        if t.startswith(seg + " "):
-            t = t[len(seg) + 1:]
-    return t
-
-
-def _role_words(text: str) -> set[str]:
-    return {w for w in _ROLE_WORDS if re.search(rf"\b{w}\b", text.lower())}
-
-
-def literature_roles(model) -> dict[str, str]:
-    """{muscle: literature role} from the species' data beside the Model's spec file ({} if there is none)."""
-    roles, _ = literature_roles_beside(model.source)
-    return {} if roles is None else roles.roles()
-
-
-def literature_check(model, muscle: str, dof: str, direction: int, role: str, literature=None) -> dict:
-    """How one declared action relates to the literature role and to the DoF's named positive direction.
-
-    ``literature``: {muscle: literature role}; default: :func:`literature_roles` of the Model."""
-    lit = (literature_roles(model) if literature is None else literature).get(muscle, "")
-    words = _role_words(_norm_role(role))
-    role_agrees = "n/a" if not lit else ("yes" if words and words <= _role_words(lit) else "no")
-    pos = _norm_role(model.dof(dof).positive)
-    named = pos if direction > 0 else _OPPOSITE.get(pos, "")
-    if not pos or not role:
-        naming = "n/a"
-    else:
-        naming = "yes" if named and _norm_role(role) == named else "no"
-    return {"literature_role": lit, "role_agrees_literature": role_agrees, "dof_positive": model.dof(dof).positive,
-            "direction_named": named, "direction_naming_agrees": naming}
-
-
 # ----------------------------------------------------------------------------- the experiment
 
 
@@ -207,68 +145,7 @@ def _compile(model, outdir: Path):
     return m, mj_main, osim_main
 
 
-def sweep_poses(model, protocols, points: int):
-    """Poses of every sweep: (q (n_pose, n_dof), [(protocol, dof index, slice of q)])."""
-    rng_ = model.q_range()
-    lo, hi = rng_[:, 0], rng_[:, 1]
-    bases = {"mid": (lo + hi) / 2, "default": model.default_q()}
-    blocks, meta = [], []
-    k = 0
-    for p in protocols:
-        for j in range(len(model.dofs)):
-            q = np.tile(bases[p], (points, 1))
-            q[:, j] = np.linspace(lo[j], hi[j], points)
-            blocks.append(q)
-            meta.append((p, j, slice(k, k + points)))
-            k += points
-    return np.concatenate(blocks), meta
-
-
-def _moment_arm_fn(mj, base_q, j: int, i: int):
-    """r_i(q_j) with the other DoFs at base_q (MuJoCo)."""
-    def f(v):
-        q = base_q.copy()
-        q[j] = v
-        return float(mj.moment_arms(q[None])[0, i, j])
-    return f
-
-
-def _zero_crossings(f, x: np.ndarray, r: np.ndarray) -> list[float]:
-    """Angles (rad) where r changes sign between samples, refined by Brent's method on f (a crossing pair
-    between two samples is not seen: the sweep resolution bounds what is found)."""
-    from scipy.optimize import brentq
-
-    out = []
-    for k in range(len(x)):
-        if r[k] == 0.0:
-            out.append(float(x[k]))
-        elif k + 1 < len(x) and r[k] * r[k + 1] < 0:
-            out.append(float(brentq(f, x[k], x[k + 1], xtol=1e-12, rtol=1e-12)))
-    return out
-
-
-def _opposite_intervals(f, lo: float, hi: float, crossings: list[float], s: int) -> list[tuple[float, float]]:
-    """Sub-intervals of [lo, hi], bounded by the zero crossings, on which s·r ≤ 0."""
-    edges = [lo] + [c for c in crossings if lo < c < hi] + [hi]
-    out = []
-    for a, b in zip(edges[:-1], edges[1:]):
-        if not s * f(0.5 * (a + b)) > 0:
-            if out and out[-1][1] == a:
-                out[-1] = (out[-1][0], b)
-            else:
-                out.append((a, b))
-    return out
-
-
 def run_momentarms(model, config: MomentArmsConfig, outdir: Path) -> dict:
-    from flycompile.sim.momentarm import (
-        MujocoMomentArms,
-        OpenSimMomentArms,
-        antagonist_pairs,
-        declared_actions,
-        span_matrix,
-    )
-
     if not model.muscles:
         raise FlycompileError(f"momentarms: model '{model.name}' has no muscles")
     if not model.dofs:
@@ -281,150 +158,29 @@ def run_momentarms(model, config: MomentArmsConfig, outdir: Path) -> dict:
     m, mj_main, osim_main = _compile(model, outdir)
     timings["compile_s"] = time.perf_counter() - t0
 
-    Q, meta = sweep_poses(model, config.protocols, config.points)
+    sw = evaluate_sweeps(model, m, osim_main, config.protocols, config.points, use_os)
+    timings.update(sw.timings)
     dofs, muscles = model.dof_names, model.muscle_names
-    n_m = len(muscles)
-
-    t0 = time.perf_counter()
-    mj = MujocoMomentArms(model, mjmodel=m)
-    _, R_mj = mj.evaluate(Q)
-    timings["mujoco_s"] = time.perf_counter() - t0
-
-    R_os = np.full_like(R_mj, np.nan)
-    if use_os:
-        from tqdm import tqdm
-
-        t0 = time.perf_counter()
-        osm = OpenSimMomentArms(osim_main, dofs=dofs, muscles=muscles)
-        about = [None] * len(Q)
-        for _, j, sl in meta:
-            for k in range(sl.start, sl.stop):
-                about[k] = [dofs[j]]
-        with tqdm(total=len(Q), desc="OpenSim moment arms", unit="pose", leave=False) as bar:
-            _, R_os = osm.evaluate(Q, about=about, progress=bar.update)
-        timings["opensim_s"] = time.perf_counter() - t0
-
-    span = span_matrix(model)
+    Q, meta, R_mj, R_os = sw.Q, sw.meta, sw.R_mj, sw.R_os
 
     # ---- long CSV
     rows = ((p, dofs[j], float(Q[k, j]), muscles[i], float(R_mj[k, i, j]), float(R_os[k, i, j]))
-            for p, j, sl in meta for k in range(sl.start, sl.stop) for i in range(n_m))
+            for p, j, sl in meta for k in range(sl.start, sl.stop) for i in range(len(muscles)))
     write_csv(outdir / "moment_arms.csv",
               ("protocol", "dof", "angle", "muscle", "moment_arm_mujoco", "moment_arm_opensim"), rows, nan="")
 
-    # ---- per protocol × DoF × spanning muscle
-    lit_table, lit_file = literature_roles_beside(model.source)
-    literature = {} if lit_table is None else lit_table.roles()
-    lit_about = ({"file": str(lit_file), "source": lit_table.source,
-                  "muscles_named": sum(1 for mu in muscles if mu in literature)} if lit_table is not None else None)
-    declared = {(mu, d): s for mu, d, s in declared_actions(model)}
-    stats = []
-    max_diff = {"value_mm": 0.0 if use_os else None, "protocol": "", "dof": "", "muscle": "", "angle": None}
-    for p, j, sl in meta:
-        x = Q[sl, j]
-        for i in range(n_m):
-            r, ro = R_mj[sl, i, j], R_os[sl, i, j]
-            diff = float(np.max(np.abs(r - ro))) if use_os else float("nan")
-            if use_os and diff > max_diff["value_mm"]:
-                kk = int(np.argmax(np.abs(r - ro)))
-                max_diff.update(value_mm=diff, protocol=p, dof=dofs[j], muscle=muscles[i], angle=float(x[kk]))
-            if not span[i, j]:
-                continue
-            s = declared.get((muscles[i], dofs[j]), 0)
-            f = _moment_arm_fn(mj, Q[sl.start].copy(), j, i)
-            zc = _zero_crossings(f, x, r)
-            opp = _opposite_intervals(f, float(x[0]), float(x[-1]), zc, s) if s else []
-            stats.append({
-                "protocol": p, "dof": dofs[j], "muscle": muscles[i], "group": model.muscle(muscles[i]).group,
-                "min": float(r.min()), "max": float(r.max()), "mean": float(r.mean()),
-                "sign": _sign_label(r), "sign_changes": _sign_changes(r),
-                "zero_crossings": zc,
-                "sign_opensim": _sign_label(ro) if use_os else "",
-                "max_abs_diff_opensim": diff,
-                "declared": {1: "positive", -1: "negative", 0: ""}[s],
-                "matches_declared": "" if not s else ("no" if opp or not np.all(s * r > 0) else "yes"),
-                "frac_declared": float(np.mean(s * r > 0)) if s else float("nan"),
-                "opposite_on": opp,
-            })
+    res = analyse(model, sw, config.protocols)
+    stats, table, pairs, max_diff = res.stats, res.table, res.pairs, res.max_diff
     _write_summary_csv(outdir / "summary.csv", stats)
-
-    # ---- sign table: one row per declared action
-    by_key = {(st["protocol"], st["dof"], st["muscle"]): st for st in stats}
-    di = {n: j for j, n in enumerate(dofs)}
-    mj_def = mj.moment_arms(model.default_q()[None])[0]
-    os_def = None
-    if use_os:
-        os_def = OpenSimMomentArms(osim_main, dofs=dofs, muscles=muscles).moment_arms(model.default_q()[None])[0]
-    table = []
-    for mus in model.muscles:
-        if not mus.actions:
-            table.append({"muscle": mus.name, "group": mus.group, "literature_role": literature.get(mus.name, ""),
-                          "dof": "", "declared_direction": "", "declared_role": "", "verdict": "no declared action"})
-            continue
-        for a in mus.actions:
-            s = int(a.direction)
-            i, j = muscles.index(mus.name), di[a.dof]
-            row = {"muscle": mus.name, "group": mus.group, "dof": a.dof,
-                   "declared_direction": "positive" if s > 0 else "negative", "declared_role": a.role}
-            row.update(literature_check(model, mus.name, a.dof, s, a.role, literature))
-            row["moment_arm_default_mujoco"] = float(mj_def[i, j])
-            row["moment_arm_default_opensim"] = float(os_def[i, j]) if os_def is not None else float("nan")
-            ok_all = s * mj_def[i, j] > 0
-            flips = []
-            for p in config.protocols:
-                st = by_key[(p, a.dof, mus.name)]
-                row[f"sign_{p}"] = st["sign"]
-                row[f"frac_declared_{p}"] = st["frac_declared"]
-                row[f"opposite_on_{p}"] = st["opposite_on"]
-                row[f"zero_crossings_{p}"] = st["zero_crossings"]
-                if use_os:
-                    row[f"opensim_agrees_{p}"] = "yes" if st["sign_opensim"] == st["sign"] else "no"
-                if st["matches_declared"] != "yes":
-                    flips.append(p)
-            lit_ok = (row["role_agrees_literature"] in ("yes", "n/a")
-                      and row["direction_naming_agrees"] in ("yes", "n/a"))
-            if not ok_all:
-                verdict = "disagrees: opposite sign at the default pose"
-            elif flips:
-                verdict = "flips over the range (" + ", ".join(flips) + ")"
-            else:
-                verdict = "matches"
-            if not lit_ok:
-                verdict += "; declared action does not match the literature role"
-            row["verdict"] = verdict
-            table.append(row)
     _write_sign_table_csv(outdir / "sign_table.csv", table, config.protocols, use_os)
-
-    # ---- antagonist pairs (flexor/extensor etc.): opposite signs over each sweep of their DoF
-    pairs = []
-    for a_, b_, d in antagonist_pairs(model):
-        ia, ib, j = muscles.index(a_), muscles.index(b_), di[d]
-        row = {"positive": a_, "negative": b_, "dof": d}
-        for p, jj, sl in meta:
-            if jj == j:
-                ok = R_mj[sl, ia, j] * R_mj[sl, ib, j] < 0
-                row[f"frac_opposite_{p}"] = float(np.mean(ok))
-        pairs.append(row)
-
-    # ---- markdown
     atomic_write_text(outdir / "summary.md", _markdown(model, config, stats, table, pairs, max_diff, use_os, os_note,
-                                                       lit_about))
-
-    # ---- plots
+                                                       res.literature_about))
     plots = []
     if config.plot:
         for p in config.protocols:
             path = outdir / f"moment_arms_{p}.png"
-            plot_sweeps(model, Q, meta, R_mj, R_os if use_os else None, span, p, path)
+            plot_sweeps(model, Q, meta, R_mj, R_os if use_os else None, res.span, p, path)
             plots.append(path.name)
-
-    # literature role words no declared action covers (e.g. a 'remotion and abduction' muscle declaring one)
-    undeclared = {}
-    for mus in model.muscles:
-        lit_words = _role_words(literature.get(mus.name, ""))
-        have = set().union(*(_role_words(_norm_role(a.role)) for a in mus.actions)) if mus.actions else set()
-        if lit_words - have:
-            undeclared[mus.name] = sorted(lit_words - have)
 
     n_act = sum(1 for t in table if t["dof"])
     matches = [f"{t['muscle']}@{t['dof']}" for t in table if t.get("verdict") == "matches"]
@@ -445,8 +201,8 @@ def run_momentarms(model, config: MomentArmsConfig, outdir: Path) -> dict:
         "declared_actions": n_act,
         "declared_actions_matching": len(matches),
         "declared_actions_not_matching": not_matching,
-        "literature_roles_not_declared": undeclared,
-        "literature_roles": lit_about,
+        "literature_roles_not_declared": res.undeclared,
+        "literature_roles": res.literature_about,
         "antagonist_pairs": pairs,
         "sign_table": [{k: t[k] for k in ("muscle", "dof", "declared_direction", "declared_role", "literature_role",
                                             "verdict") if k in t} for t in table],

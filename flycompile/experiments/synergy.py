@@ -1,6 +1,7 @@
 """The `synergy` experiment: muscle synergies by non-negative matrix factorisation of replay activations (Fig. 4).
 
-Owns the synergy protocol and its files.  Input: the muscles × time activation matrices of one or
+Owns the synergy protocol's settings, its inputs and its files; the numerics (NMF, VAF, the analysis per k)
+are :mod:`flycompile.analysis.synergy`.  Input: the muscles × time activation matrices of one or
 more behaviours (each from one source or a list of sources concatenated in time) — ``replay`` results folders,
 read by :func:`flycompile.results.replay_files.read_replay` (their static-optimisation activations; with
 ``exclude_infeasible`` the frames static optimisation reported infeasible are left out) or CSV files with a
@@ -36,6 +37,14 @@ from typing import Literal, Union
 import numpy as np
 from pydantic import Field
 
+from flycompile.analysis.synergy import (  # noqa: F401 - the numerics' names, public here too
+    NORMALIZE_TEXT,
+    analyse,
+    concat_in_time,
+    nmf,
+    normalized,
+    vaf,
+)
 from flycompile.errors import FlycompileError
 from flycompile.experiments.base import Experiment, ExperimentConfig
 from flycompile.results.figures import pyplot, save_png
@@ -90,66 +99,6 @@ def read_activations(path, *, exclude_infeasible: bool = True) -> tuple[np.ndarr
     return t, list(muscles), np.maximum(act, 0.0), notes
 
 
-def _concat(parts):
-    """Concatenate (t, activations, notes) parts in time; each part's clock restarts after the previous one."""
-    ts, acts, off = [], [], 0.0
-    for t, act, _ in parts:
-        ts.append(t - t[0] + off)
-        off = ts[-1][-1] + (t[1] - t[0] if len(t) > 1 else 1.0)
-        acts.append(act)
-    return np.concatenate(ts), np.concatenate(acts), {"parts": [n for _, _, n in parts]}
-
-
-# ----------------------------------------------------------------------------- NMF
-
-
-def vaf(X, W, H) -> float:
-    """Uncentred variance accounted for, 1 − ‖X − WH‖² / ‖X‖² (X muscles × time)."""
-    den = float(np.sum(X ** 2))
-    return 1.0 - float(np.sum((X - W @ H) ** 2)) / den if den > 0 else 1.0
-
-
-def nmf(X, k: int, *, seed: int = 0, restarts: int = 4, max_iter: int = 2000, tol: float = 1e-6):
-    """Best of NNDSVDa + `restarts` seeded random starts: (W (M × k), H (k × T), VAF); normalised and ordered."""
-    import warnings
-
-    from sklearn.decomposition import NMF
-    from sklearn.exceptions import ConvergenceWarning
-
-    Xt = np.ascontiguousarray(X.T)  # scikit-learn: samples (time) × features (muscles)
-    best = None
-    inits = [("nndsvda", None)] + [("random", seed + 1 + i) for i in range(restarts)]
-    for init, rs in inits:
-        est = NMF(n_components=k, init=init, solver="cd", beta_loss="frobenius", max_iter=max_iter, tol=tol,
-                  random_state=rs if rs is not None else seed)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", ConvergenceWarning)
-            Ht = est.fit_transform(Xt)  # (T, k) time courses
-        W = est.components_.T  # (M, k) weights
-        H = Ht.T
-        err = float(np.sum((X - W @ H) ** 2))
-        if best is None or err < best[0] - 1e-15 * max(1.0, err):
-            best = (err, W, H)
-    _, W, H = best
-    norms = np.linalg.norm(W, axis=0)
-    norms[norms == 0] = 1.0
-    W, H = W / norms, H * norms[:, None]
-    energy = np.array([np.sum(np.outer(W[:, i], H[i]) ** 2) for i in range(k)])
-    order = np.argsort(-energy, kind="stable")
-    W, H = W[:, order], H[order]
-    return W, H, vaf(X, W, H)
-
-
-def analyse(X, *, k_max: int, threshold: float, seed: int, restarts: int, max_iter: int, tol: float) -> dict:
-    """VAF for k = 1..k_max (capped at the number of muscles) and the factorisations."""
-    M = X.shape[0]
-    ks = list(range(1, min(k_max, M) + 1))
-    fits = {k: nmf(X, k, seed=seed, restarts=restarts, max_iter=max_iter, tol=tol) for k in ks}
-    vafs = {k: fits[k][2] for k in ks}
-    needed = next((k for k in ks if vafs[k] >= threshold), None)
-    return {"vaf": vafs, "fits": fits, "k_needed": needed}
-
-
 # ----------------------------------------------------------------------------- files
 
 
@@ -178,7 +127,7 @@ class Synergy(Experiment):
                     raise FlycompileError(f"synergy: '{label}' ({path}) has muscles {muscles}, the first input "
                                           f"{muscles_ref}")
                 parts.append((t, act, notes))
-            data[label] = _concat(parts) if len(parts) > 1 else parts[0]
+            data[label] = concat_in_time(parts) if len(parts) > 1 else parts[0]
         if not data:
             raise FlycompileError("synergy: no inputs")
         if model is not None and getattr(model, "muscles", None) and tuple(muscles_ref) != tuple(model.muscle_names):
@@ -186,18 +135,13 @@ class Synergy(Experiment):
                                   f"{list(model.muscle_names)}")
         analyses = {label: (t, act) for label, (t, act, _) in data.items()}
         if config.combined and len(data) > 1:
-            t, act, _ = _concat(list(data.values()))
+            t, act, _ = concat_in_time(list(data.values()))
             analyses["combined"] = (t, act)
-        scale_note = {"none": "none", "max": "each muscle divided by its maximum",
-                      "std": "each muscle divided by its standard deviation"}[config.normalize]
+        scale_note = NORMALIZE_TEXT[config.normalize]
         results = {}
         vaf_rows = []
         for label, (t, act) in analyses.items():
-            X = act.T.copy()  # muscles × time
-            if config.normalize != "none":
-                s = X.max(axis=1) if config.normalize == "max" else X.std(axis=1)
-                s[s <= 0] = 1.0
-                X = X / s[:, None]
+            X = normalized(act.T.copy(), config.normalize)  # muscles × time
             res = analyse(X, k_max=config.k_max, threshold=config.vaf_threshold, seed=seed, restarts=config.restarts,
                           max_iter=config.max_iter, tol=config.tol)
             for k, v in res["vaf"].items():

@@ -1,0 +1,6 @@
+"""Analyses of compiled models and of experiments' results: the numbers an experiment reports, without its files.
+
+Owns the moment-arm sweep protocol with its sign and literature checks (:mod:`.momentarms`) and muscle
+synergies by non-negative matrix factorisation (:mod:`.synergy`); the experiments write what these compute.
+May import: plumbing, spec, model, muscle, motion, sim, results; never experiments or cli.
+"""

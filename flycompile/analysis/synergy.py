@@ -1,0 +1,83 @@
+"""Muscle synergies: non-negative matrix factorisation of activations and the variance it accounts for.
+
+Owns the numerics of the `synergy` experiment (:mod:`flycompile.experiments.synergy`, which reads the
+inputs and writes the files): behaviours concatenated in time, per-muscle scaling, NMF (Tresch et al. 1999;
+Torres-Oviedo, Macpherson & Ting 2006) by scikit-learn's ``NMF`` with the best of several seeded starts,
+the uncentred VAF, and the factorisations for k = 1..k_max with the smallest k that reaches a threshold.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+NORMALIZE_TEXT = {"none": "none", "max": "each muscle divided by its maximum",
+                  "std": "each muscle divided by its standard deviation"}
+
+
+def concat_in_time(parts):
+    """Concatenate (t, activations, notes) parts in time; each part's clock restarts after the previous one."""
+    ts, acts, off = [], [], 0.0
+    for t, act, _ in parts:
+        ts.append(t - t[0] + off)
+        off = ts[-1][-1] + (t[1] - t[0] if len(t) > 1 else 1.0)
+        acts.append(act)
+    return np.concatenate(ts), np.concatenate(acts), {"parts": [n for _, _, n in parts]}
+
+
+def normalized(X, how: str) -> np.ndarray:
+    """X (muscles × time) with each muscle scaled: ``none``, by its ``max``imum or its ``std`` (0 → left as is)."""
+    if how == "none":
+        return X
+    s = X.max(axis=1) if how == "max" else X.std(axis=1)
+    s[s <= 0] = 1.0
+    return X / s[:, None]
+
+
+def vaf(X, W, H) -> float:
+    """Uncentred variance accounted for, 1 − ‖X − WH‖² / ‖X‖² (X muscles × time)."""
+    den = float(np.sum(X ** 2))
+    return 1.0 - float(np.sum((X - W @ H) ** 2)) / den if den > 0 else 1.0
+
+
+def nmf(X, k: int, *, seed: int = 0, restarts: int = 4, max_iter: int = 2000, tol: float = 1e-6):
+    """Best of NNDSVDa + `restarts` seeded random starts: (W (M × k), H (k × T), VAF); normalised and ordered.
+
+    Each weight vector is scaled to unit Euclidean norm (its time course takes the scale) and the synergies
+    are ordered by the energy ‖w_i h_i‖² they reconstruct, largest first."""
+    import warnings
+
+    from sklearn.decomposition import NMF
+    from sklearn.exceptions import ConvergenceWarning
+
+    Xt = np.ascontiguousarray(X.T)  # scikit-learn: samples (time) × features (muscles)
+    best = None
+    inits = [("nndsvda", None)] + [("random", seed + 1 + i) for i in range(restarts)]
+    for init, rs in inits:
+        est = NMF(n_components=k, init=init, solver="cd", beta_loss="frobenius", max_iter=max_iter, tol=tol,
+                  random_state=rs if rs is not None else seed)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ConvergenceWarning)
+            Ht = est.fit_transform(Xt)  # (T, k) time courses
+        W = est.components_.T  # (M, k) weights
+        H = Ht.T
+        err = float(np.sum((X - W @ H) ** 2))
+        if best is None or err < best[0] - 1e-15 * max(1.0, err):
+            best = (err, W, H)
+    _, W, H = best
+    norms = np.linalg.norm(W, axis=0)
+    norms[norms == 0] = 1.0
+    W, H = W / norms, H * norms[:, None]
+    energy = np.array([np.sum(np.outer(W[:, i], H[i]) ** 2) for i in range(k)])
+    order = np.argsort(-energy, kind="stable")
+    W, H = W[:, order], H[order]
+    return W, H, vaf(X, W, H)
+
+
+def analyse(X, *, k_max: int, threshold: float, seed: int, restarts: int, max_iter: int, tol: float) -> dict:
+    """VAF for k = 1..k_max (capped at the number of muscles) and the factorisations."""
+    M = X.shape[0]
+    ks = list(range(1, min(k_max, M) + 1))
+    fits = {k: nmf(X, k, seed=seed, restarts=restarts, max_iter=max_iter, tol=tol) for k in ks}
+    vafs = {k: fits[k][2] for k in ks}
+    needed = next((k for k in ks if vafs[k] >= threshold), None)
+    return {"vaf": vafs, "fits": fits, "k_needed": needed}
