@@ -1,5 +1,6 @@
 """Reinforcement learning on compiled models: the imitation task (:mod:`.env`), its gymnasium face
-(:mod:`.gym`, registered on import as ``flycompile/Imitate-v0``), a saved policy's roll-out (:mod:`.rollout`),
+(:mod:`.gym`, registered on import as ``flycompile/Imitate-v0``), PPO training with its evaluation and
+checkpoints (:mod:`.training`), a saved policy's roll-out (:mod:`.rollout`),
 the runs' CSV files (:mod:`.files`) and the passive-property study (:mod:`.study`, a package).
 May import: plumbing, spec, model, sim, results; never experiments (the study finds `imitate` by its plugin name).
 
