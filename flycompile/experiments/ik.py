@@ -85,6 +85,7 @@ from flycompile.ik.align import Alignment, make_alignment, segment_lengths_model
 from flycompile.ik.engines import MujocoLandmarks, NumpyLandmarks, landmark_engine  # noqa: F401
 from flycompile.ik.keypoints import AXES, default_landmark_order, read_keypoints  # noqa: F401
 from flycompile.ik.plots import plot_angles
+from flycompile.ik.result import IKResult  # noqa: F401  (public name)
 from flycompile.ik.settings import Bout, IKSettings  # noqa: F401
 from flycompile.ik.solve import bout_motion, summarize
 from flycompile.ik.solver import IKSolver  # noqa: F401
@@ -118,42 +119,42 @@ class InverseKinematics(Experiment):
         return summary
 
 
-def solve_ik(model, config: IKConfig | dict, *, rng=None, kin=None) -> dict:
-    """Solve a recording (:func:`flycompile.ik.solve.solve_ik`) with the experiment's settings; returns arrays and
-    numbers (no files).  Usable without the experiment bookkeeping."""
+def solve_ik(model, config: IKConfig | dict, *, rng=None, kin=None) -> IKResult:
+    """Solve a recording (:func:`flycompile.ik.solve.solve_ik`) with the experiment's settings; returns an
+    :class:`~flycompile.ik.result.IKResult` (no files).  Usable without the experiment bookkeeping."""
     cfg = config if isinstance(config, IKConfig) else IKConfig.model_validate(config)
     return _solve.solve_ik(model, cfg, rng=rng, kin=kin)
 
 
-def ik_video(model, res: dict, path: Path, setting) -> dict:
+def ik_video(model, res: IKResult, path: Path, setting) -> dict:
     """MP4 of the solved frames with the aligned keypoints (the IK targets) as reference spheres."""
     from flycompile.viz.video import video_settings, write_video
 
-    keep = res["selected"] & np.all(np.isfinite(res["q"]), axis=1)
+    keep = res.selected & np.all(np.isfinite(res.q), axis=1)
     if not keep.any():
         raise FlycompileError("ik: video: no frame was solved")
-    return write_video(path, model, res["t"][keep], res["q"][keep], reference_points=res["targets"][keep],
-                       point_labels=res["landmarks"], settings=video_settings(setting, reference="keypoints"),
-                       title=f"{model.name}: IK of {Path(res['config'].keypoints).name}")
+    return write_video(path, model, res.t[keep], res.q[keep], reference_points=res.targets[keep],
+                       point_labels=res.landmarks, settings=video_settings(setting, reference="keypoints"),
+                       title=f"{model.name}: IK of {Path(res.config.keypoints).name}")
 
 
 
-def write_results(model, cfg: IKConfig, res: dict, outdir: Path) -> dict:
+def write_results(model, cfg: IKConfig, res: IKResult, outdir: Path) -> dict:
     """angles.csv, motion_bout<k>.npz, angles.png; returns the summary numbers."""
     from flycompile.motion.formats import save_motion
 
     outdir = Path(outdir)
-    dofs, lms = res["dofs"], res["landmarks"]
-    bout_of = np.zeros(len(res["t"]), dtype=int)
-    for k, (a, b) in enumerate(res["bouts"]):
+    dofs, lms = res.dofs, res.landmarks
+    bout_of = np.zeros(len(res.t), dtype=int)
+    for k, (a, b) in enumerate(res.bouts):
         bout_of[a:b] = k + 1
     header = ["row", "time_s", "bout"] + [f"q_{d}" for d in dofs] + [f"err_{n}_mm" for n in lms] + ["at_limit", "valid"]
-    hits = np.any(res["at_lower"] | res["at_upper"], axis=1)
+    hits = np.any(res.at_lower | res.at_upper, axis=1)
     write_csv(outdir / "angles.csv", header,
-              ([int(i), float(res["t"][i]), int(bout_of[i]), *res["q"][i].tolist(), *res["errors_mm"][i].tolist(),
-                1 if hits[i] else 0, 1 if res["valid"][i] else 0] for i in np.flatnonzero(res["selected"])))
+              ([int(i), float(res.t[i]), int(bout_of[i]), *res.q[i].tolist(), *res.errors_mm[i].tolist(),
+                1 if hits[i] else 0, 1 if res.valid[i] else 0] for i in np.flatnonzero(res.selected)))
     motions = []
-    for k in range(len(res["bouts"])):
+    for k in range(len(res.bouts)):
         m = bout_motion(res, k, model, cfg.resample_hz)
         p = save_motion(m, outdir / f"motion_bout{k + 1}.npz")
         motions.append(p.name)

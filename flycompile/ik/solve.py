@@ -13,12 +13,14 @@ from flycompile.errors import FlycompileError, suggest
 from flycompile.ik.align import make_alignment
 from flycompile.ik.engines import landmark_engine
 from flycompile.ik.keypoints import default_landmark_order, read_keypoints
+from flycompile.ik.result import IKResult
 from flycompile.ik.settings import IKSettings
 from flycompile.ik.solver import IKSolver
 
 
-def solve_ik(model, config: IKSettings | dict, *, rng=None, kin=None) -> dict:
-    """Solve a recording; returns arrays and numbers (no files).  Usable without the experiment bookkeeping."""
+def solve_ik(model, config: IKSettings | dict, *, rng=None, kin=None) -> IKResult:
+    """Solve a recording; returns its arrays and numbers as an :class:`~flycompile.ik.result.IKResult` (no files).
+    Usable without the experiment bookkeeping."""
     cfg = config if isinstance(config, IKSettings) else IKSettings.model_validate(config)
     rng = np.random.default_rng(0) if rng is None else rng
     all_lm = [lm.name for lm in model.landmarks]
@@ -107,33 +109,31 @@ def solve_ik(model, config: IKSettings | dict, *, rng=None, kin=None) -> dict:
     bad_limit = at_limit & (worst > cfg.limit_mask_above_mm) if cfg.mask_at_limit else np.zeros(T, dtype=bool)
     bad_resid = worst > cfg.mask_above_mm if cfg.mask_above_mm is not None else np.zeros(T, dtype=bool)
     bad = (~valid | bad_limit | bad_resid) & sel
-    return {"config": cfg, "t": t, "keypoints": P, "targets": targets, "valid": valid, "selected": sel,
-            "bouts": bouts, "landmarks": landmarks, "fitted": [n for n in landmarks if n in fitted], "dofs": dofs,
-            "q": Q, "errors_mm": E, "lo": lo, "hi": hi,
-            "locked": locked, "at_lower": at_lo, "at_upper": at_hi, "alignment": align.info,
-            "bad": bad, "bad_counts": {"missing_keypoints": int((~valid & sel).sum()),
-                                       "at_limit": int((bad_limit & valid & sel).sum()),
-                                       "residual": int((bad_resid & valid & sel).sum()),
-                                       "total": int(bad.sum())},
-            "seconds": seconds, "frames_solved": n_solved, "fps": n_solved / seconds if seconds > 0 else None,
-            "nfev": solver.nfev, "restarted_frames": solver.n_restarted, "engine": kin.engine}
+    return IKResult(
+        config=cfg, t=t, keypoints=P, targets=targets, valid=valid, selected=sel, bouts=bouts, landmarks=landmarks,
+        fitted=[n for n in landmarks if n in fitted], dofs=dofs, q=Q, errors_mm=E, lo=lo, hi=hi, locked=locked,
+        at_lower=at_lo, at_upper=at_hi, alignment=align.info, bad=bad,
+        bad_counts={"missing_keypoints": int((~valid & sel).sum()), "at_limit": int((bad_limit & valid & sel).sum()),
+                    "residual": int((bad_resid & valid & sel).sum()), "total": int(bad.sum())},
+        seconds=seconds, frames_solved=n_solved, fps=n_solved / seconds if seconds > 0 else None,
+        nfev=solver.nfev, restarted_frames=solver.n_restarted, engine=kin.engine)
 
 
-def bout_motion(res: dict, k: int, model, resample_hz: Optional[float]):
+def bout_motion(res: IKResult, k: int, model, resample_hz: Optional[float]):
     """The Motion of bout k (bad: missing keypoints or a DoF at a limit), optionally resampled."""
     from flycompile.motion.core import smooth_motion
 
-    a, b = res["bouts"][k]
-    good = ~res["bad"][a:b]
-    cfg = res["config"]
+    a, b = res.bouts[k]
+    good = ~res.bad[a:b]
+    cfg = res.config
     prov = {"procedure": "flycompile ik", "model": model.name, "keypoints": str(cfg.keypoints), "leg": cfg.leg,
             "rows": [a, b], "ik_config": cfg.model_dump(mode="json", exclude={"video"}),
-            "landmarks_fitted": res["fitted"], "bounds": cfg.bounds, "lock": res["locked"], "scale": cfg.scale,
+            "landmarks_fitted": res.fitted, "bounds": cfg.bounds, "lock": res.locked, "scale": cfg.scale,
             "mask": {"at_limit": cfg.mask_at_limit, "limit_mask_above_mm": cfg.limit_mask_above_mm,
                      "mask_above_mm": cfg.mask_above_mm}, "bad_frames": int((~good).sum())}
     # the spline goes through every solved frame (each is a pose within the bounds); bad ones stay flagged.
     # Frames without keypoints (NaN) are bridged.
-    return smooth_motion(res["t"][a:b], res["q"][a:b], dof_names=res["dofs"], mask=good, resample_hz=resample_hz,
+    return smooth_motion(res.t[a:b], res.q[a:b], dof_names=res.dofs, mask=good, resample_hz=resample_hz,
                          fit_bad=True, interpolant=cfg.interpolant, source=f"ik of {cfg.keypoints} rows {a}-{b}",
                          provenance=prov)
 
@@ -146,41 +146,42 @@ def _stats(v) -> dict:
     return {"median": float(np.median(v)), "p95": float(np.percentile(v, 95)), "max": float(np.max(v))}
 
 
-def summarize(res: dict) -> dict:
-    sel = res["selected"] & res["valid"]
-    E = res["errors_mm"]
-    Q = res["q"]
+def summarize(res: IKResult) -> dict:
+    """The summary numbers of a solve (residuals, limit hits, ranges, bad frames, speed) for summary.json."""
+    sel = res.selected & res.valid
+    E = res.errors_mm
+    Q = res.q
     limit = {}
-    for i, d in enumerate(res["dofs"]):
-        if d in res["locked"]:
+    for i, d in enumerate(res.dofs):
+        if d in res.locked:
             continue
-        lo_n, hi_n = int(res["at_lower"][:, i].sum()), int(res["at_upper"][:, i].sum())
+        lo_n, hi_n = int(res.at_lower[:, i].sum()), int(res.at_upper[:, i].sum())
         limit[d] = {"lower_frames": lo_n, "upper_frames": hi_n,
                     "fraction": (lo_n + hi_n) / max(int(sel.sum()), 1)}
-    any_hit = np.any(res["at_lower"] | res["at_upper"], axis=1) & sel
+    any_hit = np.any(res.at_lower | res.at_upper, axis=1) & sel
     ranges = {d: [float(np.degrees(np.nanmin(Q[sel, i]))), float(np.degrees(np.nanmax(Q[sel, i])))]
-              for i, d in enumerate(res["dofs"])} if sel.any() else {}
+              for i, d in enumerate(res.dofs)} if sel.any() else {}
     return {
-        "engine": res["engine"],
-        "frames_solved": res["frames_solved"],
-        "frames_missing_keypoints": int((res["selected"] & ~res["valid"]).sum()),
-        "bouts": [list(b) for b in res["bouts"]],
-        "seconds": res["seconds"],
-        "frames_per_second": res["fps"],
-        "function_evaluations": res["nfev"],
-        "restarted_frames": res["restarted_frames"],
-        "landmarks_fitted": res["fitted"],
-        "landmarks_reported_only": [n for n in res["landmarks"] if n not in res["fitted"]],
-        "residual_mm": {n: _stats(E[sel, k]) for k, n in enumerate(res["landmarks"])},
+        "engine": res.engine,
+        "frames_solved": res.frames_solved,
+        "frames_missing_keypoints": int((res.selected & ~res.valid).sum()),
+        "bouts": [list(b) for b in res.bouts],
+        "seconds": res.seconds,
+        "frames_per_second": res.fps,
+        "function_evaluations": res.nfev,
+        "restarted_frames": res.restarted_frames,
+        "landmarks_fitted": res.fitted,
+        "landmarks_reported_only": [n for n in res.landmarks if n not in res.fitted],
+        "residual_mm": {n: _stats(E[sel, k]) for k, n in enumerate(res.landmarks)},
         "limit_hits": limit,
         "frames_with_a_limit_hit": int(any_hit.sum()),
-        "bad_frames": res["bad_counts"],
+        "bad_frames": res.bad_counts,
         "range_deg": ranges,
         "range_deg_p1_p99": ({d: [float(np.degrees(np.nanpercentile(Q[sel, i], 1))),
                                   float(np.degrees(np.nanpercentile(Q[sel, i], 99)))]
-                              for i, d in enumerate(res["dofs"])} if sel.any() else {}),
-        "bounds_deg": {d: [float(np.degrees(res["lo"][i])), float(np.degrees(res["hi"][i]))]
-                       for i, d in enumerate(res["dofs"])},
-        "locked_rad": res["locked"],
-        "alignment": res["alignment"],
+                              for i, d in enumerate(res.dofs)} if sel.any() else {}),
+        "bounds_deg": {d: [float(np.degrees(res.lo[i])), float(np.degrees(res.hi[i]))]
+                       for i, d in enumerate(res.dofs)},
+        "locked_rad": res.locked,
+        "alignment": res.alignment,
     }

@@ -188,6 +188,25 @@ def test_foreleg_keypoints_in_thorax_axes_with_segment_scaling(tmp_path, foreleg
     assert np.max(np.abs(res["q"] - Q)) < 1e-4
 
 
+def test_solve_ik_returns_a_frozen_result_readable_by_key(tmp_path, tiny):
+    """solve_ik returns an IKResult (named fields, frozen); res["q"] still reads a field, an unknown key fails."""
+    import dataclasses
+
+    from flycompile.ik.result import IKResult
+
+    names = default_landmark_order(tiny)
+    t, Q = trajectory(tiny, T=8, seed=3)
+    kp = write_keypoints(tmp_path / "kp.csv", t, synth(tiny, Q, names), names)
+    res = solve_ik(tiny, dict(EXACT, keypoints=kp))
+    assert isinstance(res, IKResult)
+    assert res["q"] is res.q and res["landmarks"] == res.landmarks == names and "bad_counts" in res
+    assert set(IKResult.keys()) >= {"q", "errors_mm", "bouts", "alignment", "bad_counts", "fps", "engine"}
+    with pytest.raises(KeyError):
+        res["angles"]
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        res.q = None
+
+
 # ----------------------------------------------------------------------------- limits and masks
 
 
