@@ -85,7 +85,7 @@ from flycompile.ik.align import Alignment, make_alignment, segment_lengths_model
 from flycompile.ik.engines import MujocoLandmarks, NumpyLandmarks, landmark_engine  # noqa: F401
 from flycompile.ik.keypoints import AXES, default_landmark_order, read_keypoints  # noqa: F401
 from flycompile.ik.plots import plot_angles
-from flycompile.ik.result import IKResult  # noqa: F401  (public name)
+from flycompile.ik.result import IKResult
 from flycompile.ik.settings import Bout, IKSettings  # noqa: F401
 from flycompile.ik.solve import bout_motion, summarize
 from flycompile.ik.solver import IKSolver  # noqa: F401
