@@ -1,6 +1,6 @@
 """Render a pose of a compiled leg: meshes, muscle paths coloured by group or activation, landmarks, joint axes, a reference.
 
-Owns the look of a flycompile render and the camera presets.  The scene is the MJCF the ``mjcf`` backend
+Owns the look of a flycompile render (what is drawn, and how).  The scene is the MJCF the ``mjcf`` backend
 writes (compiled for ``core`` actuation, which skips the native-muscle fit but keeps every tendon), with
 render-only changes made to a private copy: a flat background skybox (a gradient one shows the cube's
 seams once compressed), one fixed camera, translucent exoskeleton meshes (the muscles run inside them,
@@ -10,17 +10,10 @@ to its children's).  Drawing is MuJoCo's own
 (``mjv_updateScene`` + ``mjr_render``) in an off-screen buffer of the OpenGL context from
 :mod:`flycompile.viz.gl`.
 
-Camera presets are defined in the axes of the model's *frame body* (the parent of the first moving
-joint, as for ``flycompile run ik``: the thorax of a leg, whose axes are x anterior, y left, z dorsal
-in the NeuroMechFly/FlyMimic convention) or, without one, the world with "up" against gravity:
-
-* ``lateral``: from the side the leg is on (the left for a left leg), dorsal up;
-* ``frontal``: from in front (anterior), dorsal up;
-* ``dorsal``: from above, anterior up;
-* ``oblique``: from in front, the leg's side and above (35° azimuth, 25° elevation from lateral).
-
-The camera is fitted to the leg (the meshes of the bodies a joint moves, or its path points if it has
-no meshes) over every pose given to :meth:`LegRenderer.fit_view`, so a video keeps one camera.
+The camera presets and poses are :mod:`flycompile.viz.camera`; the camera is fitted to the leg (the
+meshes of the bodies a joint moves, or its path points if it has no meshes) over every pose given to
+:meth:`LegRenderer.fit_view`, so a video keeps one camera.  The title, legend and colour bar drawn on the
+image, and PNG encoding, are :mod:`flycompile.viz.image`.  Their names stay importable from here.
 
 Muscles are MuJoCo tendons: ``tendon_rgba`` is set before every ``mjv_updateScene``.  The reference
 ("ghost") is a second ``MjData`` at the reference pose whose dynamic geoms are appended with
@@ -30,127 +23,26 @@ Muscles are MuJoCo tendons: ``tendon_rgba`` is set before every ``mjv_updateScen
 
 from __future__ import annotations
 
-import functools
-import math
-from dataclasses import dataclass
-from pathlib import Path
 from typing import Optional, Sequence
 
 import numpy as np
 
 from flycompile.errors import FlycompileError
 from flycompile.viz import colors
+from flycompile.viz.camera import (  # noqa: F401  (camera names were defined here: kept importable)
+    CAMERA_NAME,
+    CAMERAS,
+    FOVY_DEG,
+    MARGIN,
+    View,
+    camera_directions,
+    fit_camera,
+    frame_axes,
+    parse_pose,
+)
+from flycompile.viz.image import annotate, to_png
 
-CAMERAS = ("lateral", "frontal", "dorsal", "oblique")
 REFERENCE_MODES = ("ghost", "keypoints", "beside", "none")
-CAMERA_NAME = "flycompile_view"
-FOVY_DEG = 30.0
-MARGIN = 1.08  # the fitted leg fills 1/MARGIN of the frame
-
-
-@dataclass(frozen=True)
-class View:
-    """A fixed camera: world position, unit forward and up (mm), vertical field of view (deg)."""
-
-    pos: tuple
-    forward: tuple
-    up: tuple
-    fovy: float = FOVY_DEG
-    name: str = ""
-
-
-def parse_pose(model, pose: str | Sequence[float] | None, frame: Optional[int] = None) -> np.ndarray:
-    """Joint angles (model DoF order, rad) for ``default``, ``mid`` (middle of every range), ``zero``,
-    a motion file (``walking.npz`` with ``frame``, or ``walking.npz:120``) or a sequence of angles."""
-    if pose is None or (isinstance(pose, str) and pose == "default"):
-        return model.default_q()
-    if not isinstance(pose, str):
-        q = np.asarray(pose, dtype=float)
-        if q.shape != (len(model.dofs),):
-            raise FlycompileError(f"pose: {len(q)} angles given, the model has {len(model.dofs)} DoFs "
-                                  f"({', '.join(model.dof_names)})")
-        return q
-    if pose == "mid":
-        return model.q_range().mean(axis=1)
-    if pose == "zero":
-        return np.zeros(len(model.dofs))
-    path, k = pose, frame
-    head, sep, tail = pose.rpartition(":")
-    if sep and tail.lstrip("-").isdigit() and head:
-        path, k = head, int(tail)
-    if not Path(path).is_file():
-        raise FlycompileError(f"pose '{pose}': not 'default', 'mid', 'zero' or an existing motion file "
-                              "(e.g. data/motions/walking.npz:120)")
-    from flycompile.motion.formats import load_motion
-
-    mo = load_motion(path, model)
-    k = 0 if k is None else k
-    if not -mo.n_frames <= k < mo.n_frames:
-        raise FlycompileError(f"pose '{pose}': frame {k} is outside the motion's {mo.n_frames} frames "
-                              f"(0..{mo.n_frames - 1})")
-    return np.asarray(mo.q[k], dtype=float)
-
-
-def frame_axes(model, m, d) -> np.ndarray:
-    """(3, 3) world directions of the frame body's axes as columns: anterior, left, dorsal (see module docstring)."""
-    import mujoco
-
-    moving = [j for j in model.joints if j.dofs]
-    frame = moving[0].parent if moving else "ground"
-    if frame != "ground":
-        b = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, frame)
-        if b >= 0:
-            return d.xmat[b].reshape(3, 3).copy()
-    g = np.asarray(model.gravity, dtype=float)
-    z = -g / np.linalg.norm(g) if np.linalg.norm(g) > 0 else np.array([0.0, 0.0, 1.0])
-    x = np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    x = x - z * (x @ z)
-    x /= np.linalg.norm(x)
-    return np.column_stack([x, np.cross(z, x), z])
-
-
-def _unit(v) -> np.ndarray:
-    v = np.asarray(v, dtype=float)
-    return v / np.linalg.norm(v)
-
-
-def camera_directions(name: str, axes: np.ndarray, side: float) -> tuple[np.ndarray, np.ndarray]:
-    """(forward, up) world unit vectors of a preset; `side` is +1 if the leg is on the frame body's left."""
-    a, left, z = axes[:, 0], axes[:, 1], axes[:, 2]
-    s = 1.0 if side >= 0 else -1.0
-    if name == "lateral":
-        f, u = -s * left, z
-    elif name == "frontal":
-        f, u = -a, z
-    elif name == "dorsal":
-        f, u = -z, a
-    elif name == "oblique":
-        az, el = math.radians(35.0), math.radians(25.0)
-        eye = s * left * math.cos(el) * math.cos(az) + a * math.cos(el) * math.sin(az) + z * math.sin(el)
-        f, u = -eye, z
-    else:
-        from flycompile.errors import suggest
-
-        raise FlycompileError(f"camera: {suggest(name, CAMERAS, 'camera preset')}")
-    f = _unit(f)
-    u = _unit(u - f * (u @ f))
-    return f, u
-
-
-def fit_camera(points: np.ndarray, forward, up, *, aspect: float, fovy: float = FOVY_DEG,
-               margin: float = MARGIN) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Camera position so that `points` (N, 3) fill the view; returns (pos, forward, up)."""
-    f, u = _unit(forward), _unit(up)
-    r = np.cross(f, u)
-    P = np.asarray(points, dtype=float).reshape(-1, 3)
-    x, y, z = P @ r, P @ u, P @ f
-    cx, cy, cz = 0.5 * (x.max() + x.min()), 0.5 * (y.max() + y.min()), 0.5 * (z.max() + z.min())
-    hx, hy, hz = 0.5 * (x.max() - x.min()), 0.5 * (y.max() - y.min()), 0.5 * (z.max() - z.min())
-    ty = math.tan(math.radians(fovy) / 2)
-    tx = ty * aspect
-    dist = max(hx / tx, hy / ty, 1e-6) * margin + hz
-    pos = cx * r + cy * u + cz * f - dist * f
-    return pos, f, u
 
 
 class LegRenderer:
@@ -468,56 +360,14 @@ class LegRenderer:
             mj.mjr_readPixels(self._rgb1, None, left, self.con)
             img = np.flipud(self._rgb1)
         if beside:
-            img = np.concatenate([self._annotate(np.ascontiguousarray(img[:, :W]), text, legend, False,
-                                                 reference_points is not None),
-                                  self._annotate(np.ascontiguousarray(img[:, W:]), "reference", "", False, False)],
+            img = np.concatenate([annotate(np.ascontiguousarray(img[:, :W]), self.model, text, legend, False,
+                                           reference_points is not None),
+                                  annotate(np.ascontiguousarray(img[:, W:]), self.model, "reference", "", False,
+                                           False)],
                                  axis=1)
             return img
-        return self._annotate(np.ascontiguousarray(img), text, legend, has_ref and reference == "ghost",
-                              reference_points is not None and reference != "none")
-
-    def _annotate(self, img: np.ndarray, text: str, legend: str, ghost: bool, keypoints: bool) -> np.ndarray:
-        """Title (top left), legend swatches (bottom left) and the activation colour bar (bottom right), drawn
-        with Pillow's bundled font: MuJoCo's overlay text cannot be coloured per line or placed exactly."""
-        from PIL import Image, ImageDraw
-
-        W, H = self.width, self.height
-        fs = max(10, int(round(H * 0.03)))
-        font = _font(fs)
-        im = Image.fromarray(img)
-        dr = ImageDraw.Draw(im, "RGBA")
-        pad = max(4, fs // 3)
-        fg = (235, 235, 235, 255)
-        if text:
-            y = pad
-            for ln in text.splitlines():
-                x0, y0, x1, y1 = dr.textbbox((pad, y), ln, font=font)
-                dr.rectangle((x0 - pad // 2, y0 - pad // 2, x1 + pad // 2, y1 + pad // 2), fill=(0, 0, 0, 130))
-                dr.text((pad, y), ln, font=font, fill=fg)
-                y += fs + pad
-        rows: list[tuple[tuple, str]] = []
-        if legend == "groups":
-            rows += [(rgb, f"{g} muscles") for g, rgb in colors.group_colors(self.model).items()]
-        if ghost:
-            rows.append((colors.GHOST_RGBA[:3], "reference (ghost)"))
-        if keypoints:
-            rows.append((colors.KEYPOINT_RGBA[:3], "reference keypoints"))
-        line = fs + pad
-        sw = int(fs * 0.8)
-        for i, (rgb, label) in enumerate(reversed(rows)):
-            y = H - pad - (i + 1) * line
-            c = tuple(int(round(255 * float(v))) for v in rgb[:3])
-            dr.rectangle((pad, y + (fs - sw) // 2 + 1, pad + sw, y + (fs - sw) // 2 + 1 + sw), fill=(*c, 255))
-            dr.text((pad + sw + pad, y), label, font=font, fill=fg)
-        if legend == "activation":
-            n, bw, bh = 32, max(2, int(0.2 * W / 32)), max(6, fs // 2 + 2)
-            xb, yb = W - n * bw - 2 * pad, H - pad - bh
-            bar = np.round(255 * colors.activation_rgba((np.arange(n) + 0.5) / n)).astype(int)
-            for k in range(n):
-                dr.rectangle((xb + k * bw, yb, xb + (k + 1) * bw - 1, yb + bh), fill=tuple(int(v) for v in bar[k]))
-            dr.text((xb, yb - fs - 2), "activation 0", font=font, fill=fg)
-            dr.text((xb + n * bw - dr.textlength("1", font=font), yb - fs - 2), "1", font=font, fill=fg)
-        return np.asarray(im)
+        return annotate(np.ascontiguousarray(img), self.model, text, legend, has_ref and reference == "ghost",
+                        reference_points is not None and reference != "none")
 
     # ------------------------------------------------------------------ lifetime
 
@@ -553,25 +403,6 @@ class LegRenderer:
         self._pose(self.d_ref, q)
         ids = site_ids(self.m, [lm.name for lm in self.model.landmarks])
         return self.d_ref.site_xpos[ids].copy()
-
-
-@functools.lru_cache(maxsize=8)
-def _font(size: int):
-    """Pillow's bundled scalable font (loading it costs ~20 ms, so once per size)."""
-    from PIL import ImageFont
-
-    return ImageFont.load_default(size=size)
-
-
-def to_png(image: np.ndarray) -> bytes:
-    """PNG bytes of an (H, W, 3) uint8 image (Pillow, which matplotlib already depends on)."""
-    import io
-
-    from PIL import Image
-
-    buf = io.BytesIO()
-    Image.fromarray(np.ascontiguousarray(image)).save(buf, format="PNG", optimize=True)
-    return buf.getvalue()
 
 
 def render_png(model, path, *, pose=None, frame: Optional[int] = None, camera: str = "lateral", width: int = 640,
