@@ -17,7 +17,7 @@ from flycompile.errors import FlycompileError, suggest
 FORMAT = "flycompile-motion/1"
 SIDECAR_SUFFIX = ".motion.yaml"
 SIDECAR_KEYS = ("columns", "angle_unit", "time_column", "rate_hz", "mask_column", "velocity_columns",
-                "acceleration_columns", "provenance")
+                "acceleration_columns", "nan", "missing", "check_units", "provenance")
 ANGLE_UNITS = {"rad": 1.0, "deg": math.pi / 180.0}
 DERIVATIVES = ("spline", "savgol")
 INTERPOLANTS = ("quintic", "cubic", "pchip")
@@ -25,6 +25,29 @@ INTERPOLANTS = ("quintic", "cubic", "pchip")
 
 class MotionError(FlycompileError):
     """A reference-motion file or its column mapping is invalid (names file, row and column)."""
+
+
+#: unit plausibility of recorded data (``check_units``): angles beyond ±2π or spanning more than 2π on a DoF
+#: are degrees read as radians; a median time step above 1 s (< 1 Hz) or below 10 µs (> 100 kHz) is a time
+#: column in ms (or µs) read as s, or a rate given in the wrong unit
+MAX_ANGLE_RAD = 2 * math.pi
+MIN_RATE_HZ = 1.0
+MAX_RATE_HZ = 1e5
+
+
+def nonfinite_word(x) -> str:
+    """'NaN', 'inf' or '-inf': what a non-finite value is, named as it is (inf is not NaN)."""
+    x = float(x)
+    if math.isnan(x):
+        return "NaN"
+    return "inf" if x > 0 else "-inf"
+
+
+def nonfinite_counts(a) -> str:
+    """'2 NaN', '1 inf', '2 NaN, 1 -inf', ... of the non-finite values in `a`."""
+    a = np.asarray(a, dtype=float)
+    parts = [(int(np.isnan(a).sum()), "NaN"), (int(np.isposinf(a).sum()), "inf"), (int(np.isneginf(a).sum()), "-inf")]
+    return ", ".join(f"{n} {w}" for n, w in parts if n)
 
 
 # ----------------------------------------------------------------------------- the data class

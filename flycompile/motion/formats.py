@@ -54,11 +54,16 @@ from flycompile.io import atomic_write_bytes, atomic_write_text, csv_text
 from flycompile.motion.core import (
     ANGLE_UNITS,
     FORMAT,
+    MAX_ANGLE_RAD,
+    MAX_RATE_HZ,
+    MIN_RATE_HZ,
     SIDECAR_KEYS,
     SIDECAR_SUFFIX,
     Motion,
     MotionError,
     flag_on_bounds,
+    nonfinite_counts,
+    nonfinite_word,
     smooth_motion,
 )
 
@@ -131,18 +136,43 @@ def read_csv_table(path: str | Path) -> Table:
     return Table(path=str(path), columns=tuple(header), data=np.array(data, dtype=float), first_line=header_line + 1)
 
 
+def open_npz(path: str | Path):
+    """numpy.load of an .npz, a MotionError naming the file if it is not one (truncated, not a zip, pickled)."""
+    path = Path(path)
+    try:
+        z = np.load(path, allow_pickle=False)
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as e:
+        raise MotionError(f"{path}: not a readable .npz file ({type(e).__name__}: {e}); write it with "
+                          "numpy.savez or flycompile.motion.save_motion") from None
+    if not hasattr(z, "files"):
+        raise MotionError(f"{path}: a single .npy array, not an .npz archive of named arrays; write it with "
+                          "numpy.savez(path, time_s=..., <column>=...) or flycompile.motion.save_motion")
+    return z
+
+
+def _npz_array(path, z, name) -> np.ndarray:
+    try:
+        return np.asarray(z[name])
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as e:
+        raise MotionError(f"{path}: array '{name}' cannot be read ({type(e).__name__}: {e})") from None
+
+
 def read_npz_table(path: str | Path, npz=None) -> Table:
     """An NPZ of equally long 1-D arrays, one per column."""
     path = Path(path)
-    z = np.load(path, allow_pickle=False) if npz is None else npz
+    z = open_npz(path) if npz is None else npz
     names = list(z.files)
     cols, lengths = [], {}
     for n in names:
-        a = np.asarray(z[n])
+        a = _npz_array(path, z, n)
         if a.ndim != 1:
-            raise MotionError(f"{path}: array '{n}' has shape {a.shape}; a column table needs 1-D arrays "
-                              "(or write the file with save_motion)")
-        cols.append(a.astype(float))
+            raise MotionError(f"{path}: array '{n}' has shape {a.shape}; a column table needs 1-D arrays, one per "
+                              "column (or a flycompile motion file written with flycompile.motion.save_motion)")
+        try:
+            a = a.astype(float)
+        except (TypeError, ValueError):
+            raise MotionError(f"{path}: array '{n}' is not numeric (dtype {a.dtype})") from None
+        cols.append(a)
         lengths[n] = len(a)
     if len(set(lengths.values())) > 1:
         raise MotionError(f"{path}: columns have different lengths: {lengths}")
@@ -188,7 +218,9 @@ def read_sidecar(path: str | Path) -> dict:
 def _check_time(table: Table, t: np.ndarray, name: str):
     bad = np.flatnonzero(~np.isfinite(t))
     if len(bad):
-        raise MotionError(f"{table.where(int(bad[0]))}, column '{name}': time is NaN")
+        r = int(bad[0])
+        raise MotionError(f"{table.where(r)}, column '{name}': time is {nonfinite_word(t[r])} "
+                          f"({nonfinite_counts(t)} in the column); every sample needs a finite time (s)")
     d = np.diff(t)
     nonmono = np.flatnonzero(~(d > 0))
     if len(nonmono):
@@ -197,16 +229,67 @@ def _check_time(table: Table, t: np.ndarray, name: str):
                           f"({float(t[i - 1])!r} s on the previous row, then {float(t[i])!r} s)")
 
 
+def check_rate(t: np.ndarray, *, where: str, how: str, fix: str) -> None:
+    """Refuse time stamps whose median step implies a rate outside MIN_RATE_HZ..MAX_RATE_HZ (a unit mistake).
+
+    `where`: the file (and column); `how`: what the times came from ("column 'time_s' (s)", "rate_hz 0.5");
+    `fix`: the settings that set it right.
+    """
+    if len(t) < 2:
+        return
+    dt = float(np.median(np.diff(t)))
+    if not dt > 0:
+        return
+    rate = 1.0 / dt
+    if MIN_RATE_HZ <= rate <= MAX_RATE_HZ:
+        return
+    if rate < MIN_RATE_HZ:
+        guess = (f"if the times are in ms this is {rate * 1e3:.6g} Hz" if rate * 1e3 >= MIN_RATE_HZ
+                 else f"if the times are in µs this is {rate * 1e6:.6g} Hz")
+        slow = "below"
+        lim = f"{MIN_RATE_HZ:g} Hz"
+    else:
+        guess = "a recording is not sampled this fast: a rate in kHz or a time in ks, or samples of another clock?"
+        slow = "above"
+        lim = f"{MAX_RATE_HZ:g} Hz"
+    raise MotionError(f"{where}: the median time step is {dt:.6g} s, i.e. {rate:.6g} Hz from {how}, {slow} the "
+                      f"{lim} a recording plausibly has, so the time is almost certainly in the wrong unit "
+                      f"({guess}). Time is in seconds: {fix}")
+
+
+def check_angles(q: np.ndarray, *, where, labels, fix: str, unit_note: str = "") -> None:
+    """Refuse angles (rad) beyond ±2π or spanning more than 2π on a DoF: degrees read as radians.
+
+    `where(row)`: the file and row of a sample; `labels[j]`: the column / DoF of column j.
+    """
+    q = np.asarray(q, dtype=float)
+    for j in range(q.shape[1]):
+        col = q[:, j]
+        fin = np.flatnonzero(np.isfinite(col))
+        if not len(fin):
+            continue
+        v = col[fin]
+        lo, hi = float(v.min()), float(v.max())
+        peak = int(fin[np.argmax(np.abs(v))])
+        span = hi - lo
+        if span > MAX_ANGLE_RAD or abs(float(col[peak])) > MAX_ANGLE_RAD:
+            what = (f"spans {span:.6g} rad ({lo:.6g} to {hi:.6g})" if span > MAX_ANGLE_RAD
+                    else f"reaches {float(col[peak]):.6g} rad")
+            raise MotionError(f"{where(peak)}, {labels[j]}: the angle {what}, more than a full turn (2π = "
+                              f"{MAX_ANGLE_RAD:.4f} rad){unit_note}: these are almost certainly degrees read as "
+                              f"radians. {fix}")
+
+
 def load_motion(path: str | Path, model=None, *, columns: Optional[Mapping[str, str]] = None,
                 angle_unit: Optional[str] = None, time_column: Optional[str] = None,
                 rate_hz: Optional[float] = None, mask_column: Optional[str] = None,
                 velocity_columns: Optional[Mapping[str, str]] = None,
                 acceleration_columns: Optional[Mapping[str, str]] = None,
-                sidecar: str | Path | None | bool = None, missing: str = "error", nan: str = "error",
+                sidecar: str | Path | None | bool = None, missing: Optional[str] = None, nan: Optional[str] = None,
                 mask_on_bounds: Optional[str] = None, bounds_tol: float = 1e-6,
                 resample_hz: Optional[float] = None, derivative: str = "spline",
                 smoothing: Optional[float] = None, savgol_window: int = 11,
-                interpolant: str = "quintic") -> Motion:
+                interpolant: str = "quintic", check_units: Optional[bool] = None, min_frames: int = 2) -> Motion:
     """Read a reference motion (CSV, NPZ column table, or an NPZ written by :func:`save_motion`).
 
     The result has the Model's DoF order (``model=None``: the mapping's order).
@@ -217,8 +300,13 @@ def load_motion(path: str | Path, model=None, *, columns: Optional[Mapping[str, 
     as they are (in angle_unit/s, /s²) when no resampling is asked for, instead of spline derivatives.
     sidecar: path of a YAML mapping; None = ``<stem>.motion.yaml`` if it exists; False = ignore.
     Arguments given here override the sidecar's values.
-    missing: "error" or "default" (a Model DoF absent from the mapping is held at its default).
-    nan: "error" or "mask" (NaN samples are flagged bad and bridged by the spline).
+    missing: "error" (default) or "default" (a Model DoF absent from the mapping is held at its default).
+    nan: "error" (default) or "mask" (non-finite samples, NaN or ±inf, are flagged bad and bridged by the spline).
+    check_units: True (default): refuse angles beyond ±2π or spanning more than 2π on a DoF (degrees read as
+    radians) and time steps implying more than 100 kHz or less than 1 Hz (ms read as s); False: read as given.
+    nan, missing and check_units may also be given in the sidecar.
+    min_frames: fewer frames are refused (default 2: a reference motion is a trajectory, differentiated in
+    time; 1 reads a single pose).
     mask_on_bounds: None, "model" (flag samples on the Model's joint range bounds, within
     bounds_tol rad) or "plateau" (flag a column's repeated extreme values: see :func:`flag_on_bounds`).
     resample_hz, derivative, smoothing, savgol_window, interpolant: see :func:`smooth_motion`.
@@ -226,27 +314,36 @@ def load_motion(path: str | Path, model=None, *, columns: Optional[Mapping[str, 
     path = Path(path)
     if not path.is_file():
         raise MotionError(f"no such file: {path}")
-    for opt, val, valid in (("missing", missing, ("error", "default")), ("nan", nan, ("error", "mask")),
-                            ("mask_on_bounds", mask_on_bounds, (None, "model", "plateau"))):
-        if val not in valid:
-            raise MotionError(f"{opt}={val!r} is not one of {', '.join(repr(v) for v in valid)}")
+    _check_options(missing=missing, nan=nan, mask_on_bounds=mask_on_bounds, check_units=check_units)
     if path.suffix.lower() == ".npz":
-        z = np.load(path, allow_pickle=False)
+        z = open_npz(path)
         if "format" in z.files:
-            return _load_motion_npz(path, z, model, missing=missing, resample_hz=resample_hz, derivative=derivative,
-                                    smoothing=smoothing, savgol_window=savgol_window, mask_on_bounds=mask_on_bounds,
-                                    bounds_tol=bounds_tol, interpolant=interpolant)
+            return _load_motion_npz(path, z, model, missing=missing or "error", resample_hz=resample_hz,
+                                    derivative=derivative, smoothing=smoothing, savgol_window=savgol_window,
+                                    mask_on_bounds=mask_on_bounds, bounds_tol=bounds_tol, interpolant=interpolant,
+                                    check_units=True if check_units is None else check_units,
+                                    min_frames=min_frames)
         table = read_npz_table(path, z)
     else:
         table = read_csv_table(path)
 
     side: dict = {}
+    sp = sidecar_path(path)
     if sidecar is not False:
         sp = Path(sidecar) if sidecar not in (None, True) else sidecar_path(path)
         if sidecar not in (None, True) and not sp.is_file():
             raise MotionError(f"no such sidecar file: {sp}")
         if sp.is_file():
             side = read_sidecar(sp)
+    nan = nan or side.get("nan") or "error"
+    missing = missing or side.get("missing") or "error"
+    check_units = check_units if check_units is not None else side.get("check_units", True)
+    _check_options(missing=missing, nan=nan, mask_on_bounds=mask_on_bounds, check_units=check_units,
+                   where=f"{sp}: " if side else "")
+
+    def via(key: str, value: str, arg: str | None = None) -> str:
+        """How to give a loader option: the sidecar key (always read), the load_motion argument."""
+        return f"`{key}: {value}` in the sidecar {sp} (or load_motion(..., {arg or f'{key}={value!r}'}))"
     columns = columns if columns is not None else side.get("columns")
     angle_unit = angle_unit or side.get("angle_unit") or "rad"
     time_column = time_column or side.get("time_column")
@@ -254,6 +351,9 @@ def load_motion(path: str | Path, model=None, *, columns: Optional[Mapping[str, 
     mask_column = mask_column or side.get("mask_column")
     velocity_columns = velocity_columns if velocity_columns is not None else side.get("velocity_columns")
     acceleration_columns = acceleration_columns if acceleration_columns is not None else side.get("acceleration_columns")
+    if len(table.data) < min_frames:
+        raise MotionError(f"{path}: {len(table.data)} frame(s); a reference motion needs at least {min_frames} "
+                          "frames (it is differentiated in time and replayed over an interval; load_motion(..., min_frames=1) reads a single pose)")
     if angle_unit not in ANGLE_UNITS:
         raise MotionError(f"{path}: unknown angle unit '{angle_unit}'. Valid units: {', '.join(ANGLE_UNITS)}")
     scale = ANGLE_UNITS[angle_unit]
@@ -270,8 +370,14 @@ def load_motion(path: str | Path, model=None, *, columns: Optional[Mapping[str, 
                     columns[c] = d
                     break
         if not columns:
-            raise MotionError(f"{path}: no column is named like a DoF of '{model.name}' (<dof> or q_<dof>) and no "
-                              f"mapping was given. DoFs: {', '.join(dofs)}; columns: {', '.join(table.columns)}")
+            guess = _guess_mapping(dofs, table.columns)
+            example = json.dumps(guess or {c: d for c, d in zip([c for c in table.columns if c != "time_s"], dofs[:2])})
+            raise MotionError(
+                f"{path}: no column is named like a DoF of '{model.name}' (<dof> or q_<dof>) and no mapping was "
+                f"given. DoFs: {', '.join(dofs)}; columns: {', '.join(table.columns)}. Map the columns "
+                f"{{file column: DoF}}: on the command line --set columns='{example}' (replay), or `columns:` in "
+                f"the sidecar {sp} (the same mapping in YAML; with angle_unit, time_column or rate_hz if needed)"
+                + ("" if guess else "; the example maps the first columns only"))
     columns = dict(columns)
 
     def check_map(mp: Mapping[str, str], what: str):
@@ -291,20 +397,33 @@ def load_motion(path: str | Path, model=None, *, columns: Optional[Mapping[str, 
     absent = [d for d in order if d not in by_dof]
     if absent and missing == "error":
         raise MotionError(f"{path}: no column for DoF(s) {', '.join(absent)} of '{model.name}'; map them "
-                          "(columns={column: dof}) or pass missing='default' to hold them at their defaults")
+                          "(columns={column: dof}) or hold them at their defaults with "
+                          + via("missing", "default"))
 
     # time
     if time_column is None and rate_hz is None:
         if "time_s" not in table.columns:
-            raise MotionError(f"{path}: no time: give time_column (s) or rate_hz (no column 'time_s')")
+            raise MotionError(f"{path}: no time: no column 'time_s'; name the time column (s) with "
+                              f"{via('time_column', '<column>', 'time_column=...')}, or give the rate with "
+                              f"{via('rate_hz', '<Hz>', 'rate_hz=...')}")
         time_column = "time_s"
     if time_column is not None:
         t = table.require(time_column, "the time column").copy()
         _check_time(table, t, time_column)
+        if check_units:
+            check_rate(t, where=f"{path}, column '{time_column}'", how=f"the time column '{time_column}' read as s",
+                       fix=f"convert the column to s, or give the rate instead with "
+                           f"{via('rate_hz', '<Hz>', 'rate_hz=...')} and no time_column; "
+                           f"{via('check_units', 'false', 'check_units=False')} if the rate is real")
     else:
-        if not rate_hz > 0:
-            raise MotionError(f"{path}: rate_hz must be > 0, got {rate_hz!r}")
+        if isinstance(rate_hz, bool) or not isinstance(rate_hz, (int, float)) or not rate_hz > 0 \
+                or not math.isfinite(rate_hz):
+            raise MotionError(f"{path}: rate_hz must be a finite number > 0 (Hz), got {rate_hz!r}")
         t = np.arange(len(table.data)) / float(rate_hz)
+        if check_units:
+            check_rate(t, where=str(path), how=f"rate_hz {rate_hz!r}",
+                       fix=f"rate_hz is the frames per second (e.g. 500), set with {via('rate_hz', '<Hz>', 'rate_hz=...')}"
+                           f"; {via('check_units', 'false', 'check_units=False')} if the rate is real")
 
     T = len(t)
     q = np.empty((T, len(order)))
@@ -312,21 +431,37 @@ def load_motion(path: str | Path, model=None, *, columns: Optional[Mapping[str, 
     for j, d in enumerate(order):
         if d in by_dof:
             col = by_dof[d]
-            v = table.col(col) * scale
+            raw = table.col(col)
+            v = raw * scale
             bad = np.flatnonzero(~np.isfinite(v))
             if len(bad):
                 if nan == "error":
-                    raise MotionError(f"{table.where(int(bad[0]))}, column '{col}': NaN (empty or 'nan'); "
-                                      f"{len(bad)} such row(s). Fix the file or pass nan='mask'")
+                    r = int(bad[0])
+                    word = nonfinite_word(raw[r])
+                    what = "NaN (an empty cell or 'nan')" if word == "NaN" else word
+                    raise MotionError(f"{table.where(r)}, column '{col}': {what}; {len(bad)} such row(s) in the "
+                                      f"column ({nonfinite_counts(raw)}). Fix the file, or flag non-finite samples "
+                                      f"(NaN and ±inf) as bad samples bridged by the spline with "
+                                      + via("nan", "mask"))
                 mask[bad] = False
             q[:, j] = v
         else:
             q[:, j] = model.dof(d).default
+    if check_units:
+        mapped = [j for j, d in enumerate(order) if d in by_dof]
+        check_angles(q[:, mapped], where=table.where,
+                     labels=[f"column '{by_dof[order[j]]}' (DoF '{order[j]}')" for j in mapped],
+                     unit_note=f" with angle_unit {angle_unit}",
+                     fix=(f"Read them as degrees with {via('angle_unit', 'deg')}; " if angle_unit == "rad" else
+                          "Check the column mapping and the file's unit; ")
+                     + f"{via('check_units', 'false', 'check_units=False')} if they really are radians")
     if mask_column:
         m = table.require(mask_column, "the mask column")
         bad = np.flatnonzero(~np.isfinite(m))
         if len(bad):
-            raise MotionError(f"{table.where(int(bad[0]))}, column '{mask_column}': NaN in the mask column")
+            r = int(bad[0])
+            raise MotionError(f"{table.where(r)}, column '{mask_column}': {nonfinite_word(m[r])} in the mask column "
+                              "(non-zero = good sample, 0 = bad; every row needs a finite value)")
         mask &= m != 0
     n_mask_file = int((~mask).sum())
     n_bounds = 0
@@ -359,6 +494,27 @@ def load_motion(path: str | Path, model=None, *, columns: Optional[Mapping[str, 
                          source=str(path), provenance=prov)
 
 
+def _check_options(*, missing, nan, mask_on_bounds, check_units, where: str = "") -> None:
+    for opt, val, valid in (("missing", missing, (None, "error", "default")), ("nan", nan, (None, "error", "mask")),
+                            ("mask_on_bounds", mask_on_bounds, (None, "model", "plateau")),
+                            ("check_units", check_units, (None, True, False))):
+        if val not in valid or (opt == "check_units" and not isinstance(val, (bool, type(None)))):
+            raise MotionError(f"{where}{opt}={val!r} is not one of "
+                              f"{', '.join(repr(v) for v in valid if v is not None)}")
+
+
+def _guess_mapping(dofs, columns) -> dict:
+    """{column: DoF} where a column and a DoF have the same name after dropping 'q_' / 'joint_' prefixes."""
+
+    def key(n: str) -> str:
+        for pre in ("q_", "joint_"):
+            n = n.removeprefix(pre)
+        return n.lower()
+
+    by_key = {key(c): c for c in columns if not c.startswith(("qd_", "qdd_"))}
+    return {by_key[key(d)]: d for d in dofs if key(d) in by_key}
+
+
 def _bounds_flags(q, order, model, how, tol, path) -> np.ndarray:
     if how == "model":
         if model is None:
@@ -368,24 +524,73 @@ def _bounds_flags(q, order, model, how, tol, path) -> np.ndarray:
 
 
 def _load_motion_npz(path, z, model, *, missing, resample_hz, derivative, smoothing, savgol_window,
-                     mask_on_bounds, bounds_tol, interpolant) -> Motion:
-    fmt = str(z["format"])
+                     mask_on_bounds, bounds_tol, interpolant, check_units=True, min_frames=2) -> Motion:
+    fmt = str(_npz_array(path, z, "format"))
     if fmt != FORMAT:
         raise MotionError(f"{path}: unknown motion format '{fmt}' (this flycompile reads {FORMAT})")
     need = ("t", "q", "qd", "qdd", "mask", "dof_names")
     for k in need:
         if k not in z.files:
             raise MotionError(f"{path}: missing array '{k}' (a {FORMAT} file has {', '.join(need)})")
-    names = [str(x) for x in z["dof_names"]]
-    t, q, qd, qdd, mask = (np.asarray(z[k]) for k in ("t", "q", "qd", "qdd", "mask"))
-    prov = json.loads(str(z["provenance"])) if "provenance" in z.files else {}
+    dn = _npz_array(path, z, "dof_names")
+    if dn.ndim != 1:
+        raise MotionError(f"{path}: array 'dof_names' has shape {dn.shape}; it is 1-D, one name per DoF")
+    names = [str(x) for x in dn]
+    t, q, qd, qdd, mask = (_npz_array(path, z, k) for k in ("t", "q", "qd", "qdd", "mask"))
+    n = len(names)
+    if t.ndim != 1:
+        raise MotionError(f"{path}: array 't' has shape {t.shape}; it is 1-D, one time (s) per frame")
+    for k, a in (("t", t), ("q", q), ("qd", qd), ("qdd", qdd)):
+        if a.dtype.kind not in "fiu":
+            raise MotionError(f"{path}: array '{k}' is not numeric (dtype {a.dtype})")
+    t = t.astype(float)
+    T = len(t)
+    for k in ("q", "qd", "qdd"):
+        a = {"q": q, "qd": qd, "qdd": qdd}[k]
+        if a.shape == (T, n):
+            continue
+        if a.shape == (n, T) and T != n:
+            hint = (f"it is transposed: the file has a row per DoF, {FORMAT} a row per frame; write it with "
+                    f"{k}={k}.T (or flycompile.motion.save_motion)")
+        elif a.ndim == 2 and a.shape[0] == T:
+            hint = (f"{a.shape[1]} column(s) for the {n} DoF name(s) in 'dof_names' ({', '.join(names)}): one "
+                    f"column per DoF name; add the missing DoF's column(s) or drop their names")
+        elif a.ndim == 2 and a.shape[1] == T:
+            hint = f"a row per DoF with {a.shape[0]} row(s) for {n} DoF name(s): transpose it and give one column per name"
+        else:
+            hint = f"{T} frame(s) in 't', {n} DoF name(s) in 'dof_names'"
+        raise MotionError(f"{path}: array '{k}' has shape {a.shape}, a {FORMAT} file needs (frames, DoFs) = "
+                          f"{(T, n)}: {hint}")
+    if mask.shape != (T,):
+        raise MotionError(f"{path}: array 'mask' has shape {mask.shape}, a {FORMAT} file needs ({T},) (one "
+                          "True/False per frame, True = good sample)")
+    if T < min_frames:
+        raise MotionError(f"{path}: {T} frame(s); a reference motion needs at least {min_frames} frames (it is "
+                          "differentiated in time and replayed over an interval; load_motion(..., min_frames=1) reads a single pose)")
+    prov = {}
+    if "provenance" in z.files:
+        try:
+            prov = json.loads(str(_npz_array(path, z, "provenance")))
+        except json.JSONDecodeError as e:
+            raise MotionError(f"{path}: array 'provenance' is not JSON ({e})") from None
     table = Table(path=str(path), columns=tuple(["t"]), data=t[:, None], first_line=0)
     _check_time(table, t, "t")
     for k, a in (("q", q), ("qd", qd), ("qdd", qdd)):
         bad = np.argwhere(~np.isfinite(a))
         if len(bad):
             r, c = bad[0]
-            raise MotionError(f"{path}: row {r + 1}, {k} of DoF '{names[c]}': NaN")
+            raise MotionError(f"{path}: row {r + 1}, {k} of DoF '{names[c]}': {nonfinite_word(a[r, c])} "
+                              f"({nonfinite_counts(a)} in '{k}'); a {FORMAT} file has finite values only (bad "
+                              "samples are flagged in 'mask', with finite, bridged values)")
+    if check_units:
+        again = (" and write the file again with flycompile.motion.save_motion (or load it with "
+                 "load_motion(..., check_units=False) if it is right)")
+        check_rate(t, where=f"{path}, array 't'", how="'t' (this format stores seconds)",
+                   fix="the file was written with times in another unit: convert 't' to s (t / 1000 for ms)" + again)
+        check_angles(q, where=lambda r: f"{path}: row {r + 1}", labels=[f"q of DoF '{d}'" for d in names],
+                     fix="This format stores radians: the file was written from degrees; convert q, qd, qdd with "
+                         "numpy.radians" + again + "; a CSV or column-table NPZ in degrees is read with "
+                         "`angle_unit: deg` in its sidecar <stem>.motion.yaml")
     order = names
     if model is not None:
         dofs = list(model.dof_names)
