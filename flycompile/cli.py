@@ -157,8 +157,14 @@ def _parse_set(items: list[str]) -> dict:
         k, v = it.split("=", 1)
         try:
             out[k] = json.loads(v)
-        except json.JSONDecodeError:
-            out[k] = v
+        except json.JSONDecodeError as e:
+            if v.lstrip()[:1] in ("{", "[", '"'):  # meant as JSON (a mapping, a list, a quoted string): say why not
+                raise FlycompileError(
+                    f"--set {k}: the value is not valid JSON: {e.msg} at character {e.pos + 1} of {v!r}. Write "
+                    "mappings and lists as JSON, with double-quoted keys and strings, and quote the whole value "
+                    "for the shell, e.g. --set 'columns={\"q_knee\": \"knee_pitch\"}' or --set 'frames=[0, 100]'"
+                ) from None
+            out[k] = v  # a plain word is a string: --set nan=mask
     return out
 
 

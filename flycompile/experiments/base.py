@@ -78,10 +78,27 @@ class Experiment:
                 key = ".".join(str(x) for x in err["loc"])
                 if err["type"] == "extra_forbidden":
                     valid = [*self.Config.model_fields, *BASE_SETTINGS]
-                    lines.append(f"unknown setting '{key}'. Valid settings: {', '.join(valid)}")
+                    lines.append(f"unknown setting '{key}'. Valid settings: {', '.join(valid)}"
+                                 + self._file_option_hint(key, values))
                 else:
                     lines.append(f"setting '{key}': {err['msg']}")
             raise FlycompileError(f"{self.name}: invalid configuration:\n  " + "\n  ".join(lines)) from None
+
+    def _file_option_hint(self, key: str, values) -> str:
+        """For a setting that is an option of the motion file (its sidecar's keys), where to give it instead."""
+        from flycompile.motion.core import SIDECAR_KEYS
+        from flycompile.motion.formats import sidecar_path
+
+        if "motion" not in self.Config.model_fields or key not in SIDECAR_KEYS or key == "provenance":
+            return ""
+        motion = values.get("motion") if isinstance(values, dict) else None
+        where = f"the sidecar {sidecar_path(motion)}" if isinstance(motion, str) and motion else \
+            "the motion file's sidecar <stem>.motion.yaml, next to it"
+        value = values.get(key) if isinstance(values, dict) else None
+        shown = value if isinstance(value, str) else json.dumps(value)
+        return (f"\n  '{key}' is an option of the motion file, not a {self.name} setting: write `{key}: {shown}` in "
+                f"{where} (its keys: {', '.join(k for k in SIDECAR_KEYS if k != 'provenance')}; "
+                "flycompile.motion.formats documents them)")
 
     def run(self, model, *, config=None, seed: int = 0, outdir: str | Path) -> Result:
         write_report = True
