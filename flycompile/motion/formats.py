@@ -22,12 +22,21 @@ Owns how recorded joint angles become a reference motion for a Model:
   ``interpolant="pchip"`` (shape-preserving cubic Hermite, C¹) never overshoots the samples,
   for signals that sit on joint bounds (IK output: a quintic through the grooming IK
   angles leaves the joint ranges by up to 15° between 100 Hz samples).
-* **Masking** (``Motion.mask``: True = good sample).  Bad samples (mask column 0, NaN with
+* **Masking** (``Motion.mask``: True = good sample).  Bad samples (mask column 0, NaN or ±inf with
   ``nan="mask"``, angles sitting on joint bounds with ``mask_on_bounds``) are left out of
   the spline fit; their angles in the Motion are the spline's interpolation and stay flagged.
   After resampling, an output sample is bad if either original sample around it is bad.
 * **Errors**: :class:`MotionError` (a FlycompileError) names the file, the line/row and the
-  column: missing column, unknown DoF, non-monotonic time, NaN, non-numeric values.
+  column, and the fix as a sidecar key or loader argument that exists: missing column, unknown DoF,
+  non-monotonic time, NaN and inf (named apart: inf is not a missing value), non-numeric values, an
+  unreadable NPZ, arrays of the wrong shape (a transposed ``q``, fewer columns than DoF names), fewer
+  than ``min_frames`` (2) frames.
+* **Unit plausibility** (``check_units``, default on; ``check_units: false`` in the sidecar turns it off):
+  angles beyond ±2π, or spanning more than 2π, on any DoF are refused as degrees read as radians
+  (fix: ``angle_unit: deg``), and a median time step implying more than 100 kHz or less than 1 Hz as
+  a time in ms (or µs) read as s or a rate in the wrong unit (fix: convert, or ``rate_hz``).  The
+  sidecar keys ``nan``, ``missing`` and ``check_units`` are the loader's options of the same name, so an
+  experiment that takes only ``motion`` can be told them through the file's sidecar.
 * **Writing** (:func:`save_motion`, atomic): ``.npz`` (keys ``format, t, q, qd, qdd, mask,
   dof_names, provenance``; the zip is written with fixed time stamps so that equal motions
   give byte-identical files) or ``.csv`` (``time_s, q_<dof>…, qd_<dof>…, qdd_<dof>…, valid``,
@@ -485,7 +494,15 @@ def load_motion(path: str | Path, model=None, *, columns: Optional[Mapping[str, 
                 continue
             check_map(mp, what)
             for col, d in mp.items():
-                arr[:, order.index(d)] = table.col(col) * scale
+                raw = table.col(col)
+                bad = np.flatnonzero(~np.isfinite(raw))
+                if len(bad):
+                    r = int(bad[0])
+                    raise MotionError(f"{table.where(r)}, column '{col}' ({what} of DoF '{d}'): "
+                                      f"{nonfinite_word(raw[r])} ({nonfinite_counts(raw)} in the column); "
+                                      f"derivatives given in the file must be finite. Fix the file, or leave "
+                                      f"`{what}` out of the sidecar {sp} to use the spline's derivatives")
+                arr[:, order.index(d)] = raw * scale
             prov[what] = dict(mp)
         return Motion(t=motion.t, q=motion.q, qd=qd, qdd=qdd, mask=motion.mask, dof_names=motion.dof_names,
                       source=str(path), provenance=motion.provenance)

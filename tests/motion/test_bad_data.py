@@ -349,3 +349,14 @@ def test_bundled_motions_load_unchanged(foreleg):
         for k in ("t", "q", "qd", "qdd", "mask"):
             a = np.asarray(z[k])
             assert getattr(mo, k).tobytes() == a.tobytes(), (p.name, k)
+
+
+def test_non_finite_velocity_column_is_named(tmp_path, foreleg, clip_columns):
+    rows = clip_rows()
+    col = rows[0].index("qd_LFCoxa_roll")
+    rows[3][col] = "inf"
+    p = write_rows(tmp_path / "v.csv", rows)
+    vel = {"qd_" + d.removeprefix("joint_"): d for d in foreleg.dof_names}
+    with pytest.raises(MotionError, match=r"v.csv:4: row 3, column 'qd_LFCoxa_roll' \(velocity_columns of DoF "
+                                          r"'joint_LFCoxa_roll'\): inf \(1 inf in the column\).*velocity_columns"):
+        load_motion(p, foreleg, columns=clip_columns, velocity_columns=vel)
