@@ -66,7 +66,7 @@ def read_keypoints(path, landmarks, *, leg: str = "", keypoint_columns: Optional
         _check_time(table, t, time_column)
         if check_units:
             check_rate(t, where=f"{path}, column '{time_column}'", how=f"the time column '{time_column}' read as s",
-                       fix=f"convert the column to s, or give the rate instead (--set rate_hz=<Hz>, which "
+                       fix="convert the column to s, or give the rate instead (--set rate_hz=<Hz>, which "
                            "replaces the time column)")
     valid = np.all(np.isfinite(P), axis=(1, 2))
     if len(landmarks) >= 2 and valid.any():
@@ -92,7 +92,6 @@ def _check_spread(table, P, valid, landmarks, stems, outliers, report) -> np.nda
     normal = spread[spread > COLLAPSED_MM]
     typical = float(np.median(normal)) if len(normal) else 0.0
     far = idx[spread > OUTLIER_FACTOR * typical] if typical > 0 else idx[:0]
-    cols = lambda i: f"columns {stems[i]}_x/_y/_z"  # noqa: E731
     if len(collapsed) == len(idx):
         r = int(idx[0])
         raise MotionError(f"{table.where(r)}: every frame with keypoints ({len(idx)} of {len(P)}) has all "
@@ -110,7 +109,7 @@ def _check_spread(table, P, valid, landmarks, stems, outliers, report) -> np.nda
         r = int(idx[j])
         i = int(np.argmax(dist[j]))
         raise MotionError(
-            f"{table.where(r)}, keypoint '{landmarks[i]}' ({cols(i)}): at "
+            f"{table.where(r)}, keypoint '{landmarks[i]}' (columns {stems[i]}_x/_y/_z): at "
             f"({', '.join(f'{x:.6g}' for x in P[r, i])}) mm, {dist[j, i]:.6g} mm from the frame's median keypoint, "
             f"where the keypoints of the median frame lie within {typical:.6g} mm of it (more than "
             f"{OUTLIER_FACTOR:g}× that is refused; a fly leg segment is < ~2 mm): a tracking outlier or a unit "

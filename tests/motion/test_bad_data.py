@@ -318,7 +318,7 @@ def test_a_1000_mm_keypoint_outlier_is_refused_with_its_row(tmp_path, capsys):
     # the fix it names: blank cells make that frame invalid (bridged), the rest is read as before
     for ax in "xyz":
         rows[31][rows[0].index(f"LF_Claw_{ax}")] = ""
-    t, P, valid = read_keypoints(write_rows(tmp_path / "blank.csv", rows), LANDMARKS, leg="LF")
+    t, _, valid = read_keypoints(write_rows(tmp_path / "blank.csv", rows), LANDMARKS, leg="LF")
     assert list(np.flatnonzero(~valid)) == [30] and len(t) == 60
     # the bundled recordings have no such frame: every leg reads as before, every frame valid
     for leg in ("LF", "RF"):
