@@ -61,3 +61,8 @@ class IKSettings(BaseModel):
     interpolant: Literal["quintic", "cubic", "pchip"] = Field(
         default="pchip", description="interpolant of the output motion (flycompile.motion.smooth_motion); pchip "
         "keeps resampled angles within the bounds")
+    outliers: Literal["error", "mask"] = Field(
+        default="error", description="a frame whose keypoints spread more than 10x the median frame's (a tracking "
+        "outlier or a unit mix-up): 'error' refuses the file naming the rows, 'mask' flags those frames as bad")
+    check_units: bool = Field(default=True, description="refuse a recording rate outside 1 Hz-100 kHz (times in ms "
+                              "read as s); false when the rate is really that")

@@ -49,7 +49,8 @@ def solve_ik(model, config: IKSettings | dict, *, rng=None, kin=None) -> IKResul
             raise FlycompileError(f"ik: weights: {suggest(n, landmarks, 'landmark')}")
     kin = kin or landmark_engine(model, landmarks, cfg.engine)
     t, P, valid = read_keypoints(table, landmarks, leg=cfg.leg, keypoint_columns=cfg.keypoint_columns,
-                                 time_column=cfg.time_column, rate_hz=cfg.rate_hz)
+                                 time_column=cfg.time_column, rate_hz=cfg.rate_hz, outliers=cfg.outliers,
+                                 check_units=cfg.check_units)
     T = len(t)
     bouts = [tuple(b) for b in cfg.frames] if cfg.frames else [(0, T)]
     for b in bouts:

@@ -66,7 +66,7 @@ def parse_pose(model, pose: str | Sequence[float] | None, frame: Optional[int] =
                               "(e.g. data/motions/walking.npz:120)")
     from flycompile.motion.formats import load_motion
 
-    mo = load_motion(path, model)
+    mo = load_motion(path, model, min_frames=1)  # a pose: one frame is enough
     k = 0 if k is None else k
     if not -mo.n_frames <= k < mo.n_frames:
         raise FlycompileError(f"pose '{pose}': frame {k} is outside the motion's {mo.n_frames} frames "
