@@ -8,7 +8,7 @@ On the bundled foreleg and the 225-frame walking clip (data/motions/walking.npz,
 * OpenSim's StaticOptimization (AnalyzeTool) on specs/drosophila/source/flymimic_best_combined.osim (the paper's .osim)
   with the same coordinates;
 * our forward dynamics: 10 kHz, core actuation (Hill core every physics step), the SO activations as
-  excitations (flycompile.experiments.replay.forward_replay);
+  excitations (flycompile.sim.replay.forward_replay);
 * OpenSim forward dynamics of the same model driven by its SO activations as excitations
   (PrescribedController, Manager with OpenSim's default integrator); with ``--osim-fd-horizon`` below the
   clip length it runs that long and the time is extrapolated linearly to 0.448 s (said in the output);
@@ -98,9 +98,10 @@ def main(argv=None):
     import mujoco
 
     from flycompile import load_model
-    from flycompile.experiments.replay import forward_replay, osim_peer
+    from flycompile.model.peer import osim_peer
     from flycompile.motion.formats import load_motion
     from flycompile.sim.actuation import compile_for
+    from flycompile.sim.replay import forward_replay
     from flycompile.sim.static_opt import opensim_derivatives
 
     out: dict = {"clip": str(WALKING)}

@@ -29,7 +29,7 @@ def main(argv=None):
 
     from flycompile import load_model
     from flycompile.experiments.fit import FitConfig, compromise_index, decode_candidate
-    from flycompile.experiments.replay import replay
+    from flycompile.sim.replay import replay
     from flycompile.fit import checkpoint
     from flycompile.fit.params import Ranges
     from flycompile.fit.problem import EvalSettings, JointEvaluator, Window, load_window

@@ -1,7 +1,8 @@
 """The `replay` experiment: a reference motion → inverse dynamics → static optimisation → muscle-driven forward dynamics.
 
-Owns the protocol of the paper's muscle-actuated behavioural replay (Özdil, Ning et al. 2025, Fig. 3C
-and 4), its failure reporting and its results folder:
+Owns the configuration, the run and the results folder of the paper's muscle-actuated behavioural replay
+(Özdil, Ning et al. 2025, Fig. 3C and 4); the pipeline is :func:`flycompile.sim.replay.replay`
+(its names, and the OpenSim peer of :mod:`flycompile.model.peer`, stay importable from here):
 
 1. **Inverse dynamics** in MuJoCo on the compiled MJCF, gravity on, passive joint forces split out
    (:mod:`flycompile.sim.dynamics`, which documents exactly what enters).
@@ -43,10 +44,8 @@ activations).
 from __future__ import annotations
 
 import math
-import time
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal, Optional, Union
+from typing import Literal, Optional
 
 import numpy as np
 from pydantic import Field
@@ -56,26 +55,15 @@ from flycompile.experiments.base import Experiment, ExperimentConfig
 from flycompile.results import replay_files
 from flycompile.results.figures import pyplot, save_png
 from flycompile.results.tables import write_columns
-from flycompile.sim.settings import SimSettings, updated
+from flycompile.sim.replay import ReplayOutput, ReplaySettings, replay
 from flycompile.viz.video import VIDEO_DESCRIPTION, VideoSetting
 
+# The pipeline (flycompile.sim.replay) and the OpenSim peer (flycompile.model.peer) moved down a layer; this module
+# stays their public path for the code and plugins that import them from here.
+from flycompile.model.peer import PEER_SOURCE, osim_peer, osim_peer_spec_text  # noqa: E402, F401, I001
+from flycompile.sim.replay import ForwardResult, forward_replay, tracking_metrics  # noqa: E402, F401, I001
+
 # ----------------------------------------------------------------------------- configuration
-
-
-class ReplaySettings(SimSettings):
-    """The pipeline's settings (static optimisation, forward dynamics; :class:`SimSettings` for the simulation)."""
-
-    exponent: float = Field(default=2.0, ge=1.0, description="activation exponent p of the SO cost Σ a^p")
-    passive_muscle_forces: bool = Field(default=True, description="include the Hill core's passive fibre force in SO "
-                                                                  "(OpenSim's SO does not)")
-    reserves: Union[None, float, dict[str, float]] = Field(
-        default=None, description="reserve actuators: optimal torque (µN·mm) for every DoF, or {DoF: torque}")
-    infeasibility_weight: float = Field(default=1e4, gt=0, description="exact-penalty weight on torque deficits")
-    qp_solver: Literal["daqp", "piqp"] = Field(
-        default="daqp", description="the SO QP solver: 'daqp' (dual active set, per frame, warm-started) or 'piqp' "
-                                    "(interior point, the whole batch); the same problem (flycompile.sim.frame_qp)")
-    forward: bool = Field(default=True, description="run forward dynamics after SO")
-    reserves_in_forward: bool = Field(default=True, description="apply SO reserve torques in forward dynamics")
 
 
 class ReplayConfig(ReplaySettings, ExperimentConfig):
@@ -95,131 +83,6 @@ class ReplayConfig(ReplaySettings, ExperimentConfig):
     plots: bool = Field(default=True, description="write PNG plots")
     progress: bool = Field(default=True, description="show a progress bar during forward dynamics")
     video: VideoSetting = Field(default=False, description=VIDEO_DESCRIPTION)
-
-
-# ----------------------------------------------------------------------------- forward dynamics
-
-
-@dataclass
-class ForwardResult:
-    t: np.ndarray  # (K,) times of the simulated frames (K <= T: stops at an instability)
-    q: np.ndarray  # (K, D)
-    qd: np.ndarray  # (K, D)
-    activation: np.ndarray  # (K, M) activation state at each frame
-    instability: Optional[dict]
-    steps: int
-    seconds: float
-    steps_per_second: float = field(default=0.0)
-
-
-def forward_replay(model, mjmodel, motion, activations, *, reserve_torque=None, settings: SimSettings | None = None,
-                   progress: bool = False, **overrides) -> ForwardResult:
-    """Open-loop forward dynamics of `model` driven by per-frame `activations` (T, M) used as excitations.
-
-    `mjmodel` must be compiled for ``settings.actuation`` (:func:`flycompile.sim.actuation.compile_for`).
-    The state starts at the motion's frame 0 (q, qd) with the activation state at ``activations[0]``.  The
-    loop, its excitation plan and its instability checks are :func:`flycompile.sim.forward.simulate`.
-    ``overrides``: :class:`SimSettings` fields by name (``updates_per_frame`` is accepted for
-    ``excitation_updates_per_frame``).
-    """
-    import mujoco
-
-    from flycompile.sim.actuation import make_actuation
-    from flycompile.sim.forward import simulate
-    from flycompile.sim.mjmodel import dof_indices, qpos_indices
-
-    s = updated(settings if settings is not None else SimSettings(), overrides,
-                aliases={"updates_per_frame": "excitation_updates_per_frame"}, what="forward_replay")
-    T = len(motion.t)
-    a_in = np.asarray(activations, dtype=float)
-    if a_in.shape != (T, len(model.muscles)):
-        raise FlycompileError(f"forward replay: activations have shape {a_in.shape}, expected {(T, len(model.muscles))}")
-    m = mjmodel
-    act = make_actuation(model, m, s.actuation)
-    d = mujoco.MjData(m)
-    qa = np.array(qpos_indices(m, model.dof_names))
-    va = np.array(dof_indices(m, model.dof_names))
-    d.qpos[:] = m.qpos0
-    d.qpos[qa] = motion.q[0]
-    d.qvel[va] = motion.qd[0]
-    act.reset(a_in[0], d)  # the core keeps its activation state itself, native MuJoCo muscles in d.act
-    mujoco.mj_forward(m, d)
-    res = None if reserve_torque is None else np.asarray(reserve_torque, dtype=float)
-    run = simulate(act, [d], motion.t, a_in[None], s, qpos=qa, qvel=va, q_ref=motion.q, applied=res, applied_dofs=va,
-                   progress=progress, what="forward replay")
-    K = int(run.frames[0])
-    ins = run.instability[0]
-    instability = None if ins is None else {"time_s": ins.time_s, "frame": ins.frame, "dof": model.dof_names[ins.dof],
-                                            "reason": ins.describe(), "last_good_time_s": ins.last_good_time_s}
-    seconds = run.seconds
-    return ForwardResult(t=np.asarray(motion.t)[:K].copy(), q=run.q[0, :K], qd=run.qd[0, :K],
-                         activation=run.activation[0, :K], instability=instability, steps=run.steps, seconds=seconds,
-                         steps_per_second=run.steps / seconds if seconds > 0 else 0.0)
-
-
-def tracking_metrics(q_ref, q_sim, dof_names) -> dict:
-    """Per DoF: RMSE (rad, deg), RMSE / range of the reference, R² = 1 − SS_res / SS_tot (Fig. 3C metrics)."""
-    out = {}
-    for j, name in enumerate(dof_names):
-        r, s = q_ref[:, j], q_sim[:, j]
-        err = s - r
-        rmse = float(np.sqrt(np.mean(err ** 2)))
-        rng = float(np.max(r) - np.min(r))
-        ss_tot = float(np.sum((r - r.mean()) ** 2))
-        out[name] = {"rmse_rad": rmse, "rmse_deg": math.degrees(rmse), "range_deg": math.degrees(rng),
-                     "rmse_over_range": rmse / rng if rng > 0 else None,
-                     "r2": 1.0 - float(np.sum(err ** 2)) / ss_tot if ss_tot > 0 else None}
-    return out
-
-
-# ----------------------------------------------------------------------------- the pipeline
-
-
-@dataclass
-class ReplayOutput:
-    motion: object
-    inverse: object
-    so: object
-    forward: Optional[ForwardResult]
-    metrics: Optional[dict]
-    timings: dict
-
-
-def replay(model, motion, settings: ReplaySettings | None = None, *, mjmodel=None, progress: bool = False,
-           **overrides) -> ReplayOutput:
-    """The whole pipeline on a Motion (in the Model's DoF order); ``mjmodel`` compiled for ``settings.actuation``.
-
-    ``settings``: a :class:`ReplaySettings` (a :class:`ReplayConfig` is one); ``overrides``: its fields by name.
-    (``armature`` is not applied here: the Model carries it, :func:`flycompile.model.passive.override_passive`.)
-    """
-    from flycompile.plugins import CompileOptions
-    from flycompile.sim.dynamics import inverse_dynamics
-    from flycompile.sim.mjmodel import mjmodel_for
-    from flycompile.sim.static_opt import static_optimization
-
-    s = updated(settings if settings is not None else ReplaySettings(), overrides, what="replay")
-    timings = {}
-    if mjmodel is None:
-        t0 = time.perf_counter()
-        mjmodel = mjmodel_for(model, s.actuation, options=CompileOptions(timestep=s.timestep))
-        timings["compile_s"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    inv = inverse_dynamics(model, motion, mjmodel=mjmodel)
-    t1 = time.perf_counter()
-    so = static_optimization(model, motion, inv, exponent=s.exponent, passive_muscle_forces=s.passive_muscle_forces,
-                             reserves=s.reserves, infeasibility_weight=s.infeasibility_weight, solver=s.qp_solver)
-    t2 = time.perf_counter()
-    timings.update({"inverse_dynamics_s": t1 - t0, "static_optimization_s": t2 - t1, "id_plus_so_s": t2 - t0})
-    fwd = metrics = None
-    if s.forward:
-        res = so.reserve_torque if (s.reserves_in_forward and np.any(so.reserve_torque)) else None
-        fwd = forward_replay(model, mjmodel, motion, so.activations, reserve_torque=res, settings=s.sim,
-                             progress=progress)
-        timings["forward_dynamics_s"] = fwd.seconds
-        K = len(fwd.t)
-        good = np.asarray(motion.mask[:K], dtype=bool)  # masked (bad) reference samples are not scored
-        metrics = tracking_metrics(motion.q[:K][good], fwd.q[good], model.dof_names) if good.sum() > 1 else None
-    return ReplayOutput(motion=motion, inverse=inv, so=so, forward=fwd, metrics=metrics, timings=timings)
 
 
 # ----------------------------------------------------------------------------- files
@@ -448,48 +311,3 @@ def replay_video(model, out: ReplayOutput, path: Path, setting) -> dict:
                            settings=s, title=f"{model.name}: replay (forward dynamics)")
     return write_video(path, model, mo.t, mo.q, activation=out.so.activations, settings=s,
                        title=f"{model.name}: reference, SO activations")
-
-
-# ----------------------------------------------------------------------------- the OpenSim peer's spec
-
-
-PEER_SOURCE = "OpenSim peer check: the paper's .osim has no passive joint forces or armature"
-
-
-def osim_peer(model, *, name_suffix: str = "_osim_peer"):
-    """`model` with every DoF's stiffness, damping and armature set to 0: the OpenSim peer (a Model transform).
-
-    The paper's ``.osim`` (Özdil, Ning et al. 2025) has no passive joint forces and no armature, while
-    the bundled foreleg has the paper's MuJoCo passive properties (stiffness 0.4, damping 0.02,
-    armature 5e-4).  Comparing against OpenSim therefore uses this override.
-    """
-    import dataclasses
-
-    from flycompile.model.passive import without_passive
-
-    return dataclasses.replace(without_passive(model), name=f"{model.name}{name_suffix}",
-                               description=_peer_description(model.description))
-
-
-def _peer_description(description: str) -> str:
-    return (f"{description} Without passive joint stiffness, damping and armature "
-            "(as the paper's OpenSim model), for the OpenSim peer check.").strip()
-
-
-def osim_peer_spec_text(base_spec, *, name_suffix: str = "_osim_peer") -> str:
-    """:func:`osim_peer` as a spec file that ``extends`` `base_spec` (absolute path), for engines run on files.
-
-    Written by the derived-spec writer (:mod:`flycompile.model.derived`, values in the base spec's units);
-    it lowers to ``osim_peer(load_model(base_spec))``.
-    """
-    from flycompile import load_model
-    from flycompile.model.derived import passive_spec_text
-    from flycompile.model.passive import passive_values
-
-    base = Path(base_spec).resolve()
-    peer = osim_peer(load_model(base), name_suffix=name_suffix)
-    return passive_spec_text(
-        base_spec=base, values=passive_values(peer, ("stiffness", "damping", "armature")), source=PEER_SOURCE,
-        name=peer.name, description=peer.description,
-        header="Generated by flycompile.experiments.replay.osim_peer_spec_text: the base spec without passive joint\n"
-               "stiffness, damping and armature, as in the paper's .osim (for the OpenSim peer check).")

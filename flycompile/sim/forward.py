@@ -1,6 +1,6 @@
 """The one forward-dynamics loop: per-frame excitations in, a batch of muscle-driven MuJoCo simulations, instability out.
 
-Owns, for replay (:func:`flycompile.experiments.replay.forward_replay`) and the fit's candidate
+Owns, for replay (:func:`flycompile.sim.replay.forward_replay`) and the fit's candidate
 evaluation (:class:`flycompile.fit.problem.JointEvaluator`):
 
 * **The excitation plan** (:class:`ExcitationPlan`).  Per-frame excitations (e.g. the static

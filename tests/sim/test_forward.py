@@ -13,7 +13,8 @@ mujoco = pytest.importorskip("mujoco")
 
 from flycompile import load_model  # noqa: E402
 from flycompile.errors import FlycompileError  # noqa: E402
-from flycompile.experiments.replay import ReplayConfig, ReplaySettings, forward_replay  # noqa: E402
+from flycompile.experiments.replay import ReplayConfig  # noqa: E402
+from flycompile.sim.replay import ReplaySettings, forward_replay  # noqa: E402
 from flycompile.motion.core import Motion  # noqa: E402
 from flycompile.plugins import CompileOptions  # noqa: E402
 from flycompile.sim.actuation import compile_for, core_params  # noqa: E402

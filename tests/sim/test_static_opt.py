@@ -36,7 +36,7 @@ def foreleg(foreleg_core):
 @pytest.fixture(scope="module")
 def peer_model(tmp_path_factory):
     """The bundled foreleg without passive joint properties or armature (as the paper's .osim)."""
-    from flycompile.experiments.replay import osim_peer
+    from flycompile.model.peer import osim_peer
     from flycompile.sim.actuation import compile_for
 
     model = osim_peer(load_model(FORELEG))  # in memory (tests/experiments/test_replay.py: the same Model as its spec file)
@@ -318,7 +318,7 @@ def peer(tmp_path_factory, walking):
     pytest.importorskip("opensim")
     if not OSIM.is_file():
         pytest.skip(f"no {OSIM}")
-    from flycompile.experiments.replay import osim_peer
+    from flycompile.model.peer import osim_peer
     from flycompile.sim.actuation import compile_for
     from flycompile.sim.static_opt import opensim_static_optimization
 
