@@ -36,12 +36,12 @@ def main():
     args = ap.parse_args()
 
     from flycompile import load_model
-    from flycompile.experiments.fit import PAPER_POPULATION, FitConfig
+    from flycompile.fit.settings import PAPER_POPULATION, FitSettings
     from flycompile.fit.params import Ranges
     from flycompile.fit.problem import EvalSettings, JointEvaluator, Pool, Window, evaluate_population
 
     model = load_model(FORELEG)
-    cfg = FitConfig()
+    cfg = FitSettings()  # the fit's default windows
     walking = [Window(w.motion, w.start_s, w.duration_s) for w in cfg.walking]
     grooming = [Window(w.motion, w.start_s, w.duration_s) for w in cfg.grooming]
     steps = 0

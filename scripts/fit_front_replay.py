@@ -28,13 +28,14 @@ def main(argv=None):
     args = ap.parse_args(argv)
 
     from flycompile import load_model
-    from flycompile.experiments.fit import FitConfig, compromise_index, decode_candidate
-    from flycompile.sim.replay import replay
+    from flycompile.experiments.fit import FitConfig  # the experiment's config, as its summary.json records it
     from flycompile.fit import checkpoint
     from flycompile.fit.params import Ranges
     from flycompile.fit.problem import EvalSettings, JointEvaluator, Window, load_window
+    from flycompile.fit.run import compromise_index, decode_candidate
     from flycompile.model.passive import override_passive
     from flycompile.model.transforms import set_muscle_values
+    from flycompile.sim.replay import replay
 
     summary = json.loads((args.fit_dir / "summary.json").read_text())
     cfg = FitConfig.model_validate(summary["config"])

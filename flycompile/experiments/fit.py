@@ -1,7 +1,9 @@
 """The `fit` experiment: NSGA-II fit of unknown muscle parameters so that SO → FD reproduces walking and grooming.
 
 After Özdil, Ning et al. 2025 (Methods, "Muscle parameter optimisation"; their table of operator
-settings and curriculum), on pymoo's NSGA-II:
+settings and curriculum), on pymoo's NSGA-II.  This module is the config, the run and its files; the
+machinery is :mod:`flycompile.fit` (settings, the windows' setup and one joint's fit in :mod:`flycompile.fit.run`;
+its names stay importable from here):
 
 * **Joints are fitted independently**, each with its own muscles (muscle ``group``: ThC 7 MTUs,
   CTr 6, FTi 2) and its own DoFs; the other DoFs follow the reference (:mod:`flycompile.fit.problem`).
@@ -43,66 +45,31 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import Field
 
 from flycompile.errors import FlycompileError
 from flycompile.experiments.base import Experiment, ExperimentConfig
+from flycompile.fit.run import contralateral, fit_joint, fit_setup
+from flycompile.fit.settings import FitSettings
 from flycompile.io import atomic_write_text
-from flycompile.paths import ROOT
 from flycompile.results.figures import pyplot, save_png
 from flycompile.results.tables import write_csv
-from flycompile.sim.settings import SimSettings
 
-MOTIONS = ROOT / "data" / "motions"
-#: species data beside the spec: how a fitted leg becomes the contralateral one (flycompile.spec.sidecar)
-CONTRALATERAL = "contralateral.yaml"
-PAPER_POPULATION = {"ThC": 120, "CTr": 40, "FTi": 300}
-PAPER_MUTATION = {"ThC": 0.7, "CTr": 0.7, "FTi": 0.5}
-PAPER_CROSSOVER = {"ThC": 0.5, "CTr": 0.5, "FTi": 0.3}
+# The fitting machinery moved to flycompile.fit (settings, run); this module stays its public path.
+from flycompile.fit.run import CONTRALATERAL, JointFit, compromise_index, decode_candidate  # noqa: E402, F401, I001
+from flycompile.fit.settings import (MOTIONS, PAPER_CROSSOVER, PAPER_MUTATION,  # noqa: E402, F401, I001
+                                     PAPER_POPULATION, WindowConfig)
 
 
-class WindowConfig(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
-    motion: str = Field(description="reference motion file (flycompile .npz or as load_motion reads it)")
-    start_s: float = Field(default=0.0, ge=0.0, description="window start, s from the motion's first frame")
-    duration_s: Optional[float] = Field(default=None, gt=0.0, description="window length, s (None: to the end)")
-
-
-def _rw():
-    from flycompile.fit.params import Ranges
-
-    return Ranges()
-
-
-class FitConfig(SimSettings, ExperimentConfig):
+class FitConfig(FitSettings, ExperimentConfig):
     """The fit's settings; the simulation's (timestep, armature, excitation updates, instability limits) are
-    :class:`~flycompile.sim.settings.SimSettings`' (the same keys as replay's)."""
+    :class:`~flycompile.sim.settings.SimSettings`' (the same keys as replay's), the run's
+    :class:`~flycompile.fit.settings.FitSettings`'; these are what the experiment writes."""
 
-    walking: list[WindowConfig] = Field(default_factory=lambda: [WindowConfig(motion=str(MOTIONS / "walking.npz"))])
-    grooming: list[WindowConfig] = Field(default_factory=lambda: [
-        WindowConfig(motion=str(MOTIONS / "grooming_bout1.npz"), start_s=0.0, duration_s=0.5)])
-    joints: list[str] = Field(default_factory=lambda: ["ThC", "CTr", "FTi"], description="muscle groups to fit")
-    population: dict[str, int] = Field(default_factory=lambda: dict(PAPER_POPULATION))
-    mutation: dict[str, float] = Field(default_factory=lambda: dict(PAPER_MUTATION))
-    crossover: dict[str, float] = Field(default_factory=lambda: dict(PAPER_CROSSOVER))
-    warmup_generations: int = Field(default=5, ge=1)
-    finetune_generations: int = Field(default=5, ge=0)
-    warmup_eta: float = Field(default=30.0, gt=0, description="SBX/PM distribution index in the warm-up stage")
-    finetune_eta: float = Field(default=10.0, gt=0, description="SBX/PM distribution index in the fine-tuning stage")
-    ranges: dict = Field(default_factory=dict, description="decision-variable ranges (flycompile.fit.params.Ranges)")
-    penalty: float = Field(default=1e3, gt=0, description="every objective of a failed candidate")
-    still_range_deg: float = Field(
-        default=5.0, ge=0, description="a DoF whose reference moves less than this (peak to peak, °) in a window has no "
-                                       "1 − r objective term from that window, only its MSE (0: the paper's objectives)")
-    workers: Optional[int] = Field(default=None, ge=1, description="local worker processes (default: all cores)")
-    scheduler: Optional[str] = Field(default=None, description="Dask scheduler address (tcp://host:port)")
-    resume: bool = Field(default=False, description="continue from the checkpoints in the output folder")
     fitted_spec: Optional[str] = Field(default=None, description="where to write the fitted spec "
                                                                   "(default: <outdir>/<name>_fitted.yaml)")
     mirror: Optional[dict] = Field(default=None, description="how the fitted leg is mirrored: {plane: xy, rename: "
@@ -110,13 +77,6 @@ class FitConfig(SimSettings, ExperimentConfig):
     replay_fitted: bool = Field(default=True, description="replay the original and fitted models (whole leg)")
     plots: bool = True
     progress: bool = True
-
-    @field_validator("actuation")
-    @classmethod
-    def _core_only(cls, v):
-        if v != "core":
-            raise ValueError("the fit evaluates candidates with the reference core: actuation must be 'core'")
-        return v
 
 
 class Fit(Experiment):
@@ -130,17 +90,12 @@ class Fit(Experiment):
     callback = None
 
     def _run(self, model, config: FitConfig, rng, outdir: Path) -> dict:
-        from flycompile.fit.params import Ranges
-        from flycompile.fit.problem import EvalSettings, JointEvaluator, Window
         from flycompile.model.passive import override_passive
         from flycompile.parallel import Pool
 
-        ranges = Ranges.model_validate(config.ranges)
         spec_model = model  # the fitted spec extends the spec itself, not the run's passive override
         model = override_passive(model, armature=config.armature)
-        settings = EvalSettings(**dict(config.sim), penalty=config.penalty, still_range_deg=config.still_range_deg)
-        walking = [Window(w.motion, w.start_s, w.duration_s) for w in config.walking]
-        grooming = [Window(w.motion, w.start_s, w.duration_s) for w in config.grooming]
+        run = fit_setup(model, config)
         seeds = [int(s) for s in rng.integers(0, 2 ** 31 - 1, size=len(config.joints))]
         (outdir / "checkpoints").mkdir(exist_ok=True)
         pool = Pool(workers=config.workers, scheduler=config.scheduler)
@@ -149,11 +104,9 @@ class Fit(Experiment):
         t0 = time.perf_counter()
         try:
             for group, seed in zip(config.joints, seeds):
-                ev = JointEvaluator(model, group, walking=walking, grooming=grooming, ranges=ranges, settings=settings)
-                setup = {"model": model, "group": group, "walking": walking, "grooming": grooming, "ranges": ranges,
-                         "settings": settings}
+                ev, setup = run.joint(group)
                 res = fit_joint(ev, setup, pool, config, group, seed, outdir / "checkpoints" / f"{group}.npz",
-                                callback=self.callback)
+                                callback=self.callback, progress=config.progress)
                 results[group] = res
                 failures_all += [{"group": group, **f} for f in res.failures]
                 conv_rows += [(group, *row) for row in res.history]
@@ -194,170 +147,7 @@ class Fit(Experiment):
         return summary
 
 
-# ----------------------------------------------------------------------------- one joint
-
-
-@dataclass(frozen=True)
-class JointFit:
-    """The result of one joint's fit (pymoo's Result pattern): the final population and how it was reached.
-
-    Read by attribute; ``result["name"]`` reads the same field (the dict this replaced).
-    """
-
-    X: np.ndarray  # (pop, n_var) the final population's decision vectors
-    F: np.ndarray  # (pop, n_obj) their objectives
-    rank: np.ndarray  # (pop,) non-domination rank (0: the front)
-    front: np.ndarray  # indices of the non-dominated members
-    best: int  # the compromise (compromise_index)
-    F_best: np.ndarray
-    values_best: dict  # decode_candidate of the compromise
-    history: list  # per generation: [generation, evaluations, min of every objective...]
-    failures: list  # {"generation", "candidate", "reason"}
-    n_evals: int
-    n_failed: int
-    pop_size: int
-    generations: int
-    seconds: float  # fitting time, summed over resumed runs
-    dof_names: tuple
-    objective_names: list
-    F_identity: Optional[list]  # objectives of the spec's own values (generation 1, member 0)
-    space: object  # the ParamSpace
-
-    def __getitem__(self, key: str):
-        return getattr(self, key)
-
-
-def fit_joint(ev, setup, pool, config, group, seed, ckpt_path: Path, *, callback=None) -> JointFit:
-    """NSGA-II on one joint with the curriculum, a checkpoint per generation and resume (see the module docstring)."""
-    import uuid
-
-    from pymoo.algorithms.moo.nsga2 import NSGA2
-    from pymoo.operators.crossover.sbx import SBX
-    from pymoo.operators.mutation.pm import PM
-
-    from flycompile.fit import checkpoint
-    from flycompile.fit.problem import evaluate_population, make_problem
-
-    space = ev.space
-    Dj = len(ev.dofs)
-    n_obj = 2 * Dj
-    pop_size = int(config.population.get(group, 100))
-    p_mut = float(config.mutation.get(group, 0.7))
-    p_cx = float(config.crossover.get(group, 0.5))
-    total = config.warmup_generations + config.finetune_generations
-    key = f"{group}-{uuid.uuid4().hex}"
-    state = {"n_evals": 0, "failures": [], "gen": 0, "F_identity": None}
-
-    def evaluate(X):
-        r = evaluate_population(pool, key, setup, X)
-        for i in np.flatnonzero(r.failed):
-            state["failures"].append({"generation": state["gen"] + 1, "candidate": int(i), "reason": r.reasons[i]})
-        state["n_evals"] += len(X)
-        state["n_failed"] = state.get("n_failed", 0) + int(r.failed.sum())
-        return r.F
-
-    problem = make_problem(space, n_obj, evaluate)
-    init_rng = np.random.default_rng(seed)
-    X0 = space.xl + (space.xu - space.xl) * init_rng.random((pop_size, space.n_var))
-    X0[0] = space.identity()  # the spec's own values take part
-
-    def ops(stage):
-        eta = config.warmup_eta if stage == 0 else config.finetune_eta
-        return SBX(prob=p_cx, eta=eta), PM(prob=p_mut, eta=eta)
-
-    cx, mu = ops(0)
-    algo = NSGA2(pop_size=pop_size, sampling=X0, crossover=cx, mutation=mu, eliminate_duplicates=True)
-    algo.setup(problem, termination=("n_gen", 10 ** 9), seed=seed, verbose=False)
-    history = []
-    t_prev = 0.0
-    if config.resume and ckpt_path.is_file():
-        ck = checkpoint.load(ckpt_path)
-        if ck["meta"].get("n_var") != space.n_var or ck["meta"].get("pop_size") != pop_size or ck["meta"].get("seed") != seed:
-            raise FlycompileError(f"{ckpt_path}: checkpoint of a different problem (n_var, population or seed differ)")
-        # checkpoints from before still_range_deg existed scored with the paper's objectives (= 0)
-        if float(ck["meta"].get("still_range_deg", 0.0)) != float(config.still_range_deg):
-            raise FlycompileError(f"{ckpt_path}: checkpoint scored with still_range_deg="
-                                  f"{ck['meta'].get('still_range_deg', 0.0)}, this run has {config.still_range_deg} "
-                                  f"(set it to match, or start in a new folder)")
-        checkpoint.restore(algo, ck)
-        state["gen"], state["n_evals"], state["failures"] = ck["generation"], ck["n_evals"], ck["failures"]
-        state["n_failed"] = int(ck["meta"].get("n_failed", 0))
-        state["F_identity"] = ck["meta"].get("F_identity")
-        history = ck["history"]
-        t_prev = float(ck["meta"].get("seconds", 0.0))
-    t0 = time.perf_counter()
-    bar = None
-    if config.progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=total, initial=state["gen"], desc=f"fit {group}", unit="gen", leave=False)
-    while state["gen"] < total:
-        stage = 0 if state["gen"] < config.warmup_generations else 1
-        algo.mating.crossover, algo.mating.mutation = ops(stage)
-        off = algo.ask()
-        X = off.get("X")
-        F = problem.evaluate(X, return_values_of=["F"])
-        if state["gen"] == 0:
-            state["F_identity"] = [float(v) for v in F[0]]
-        off.set("F", F)
-        algo.tell(infills=off)
-        state["gen"] += 1
-        Fp = algo.pop.get("F")
-        history.append([state["gen"], state["n_evals"]] + [float(v) for v in Fp.min(axis=0)])
-        meta = {"n_var": space.n_var, "pop_size": pop_size, "seed": seed, "n_failed": state.get("n_failed", 0),
-                "still_range_deg": float(config.still_range_deg),
-                "F_identity": state["F_identity"], "seconds": t_prev + time.perf_counter() - t0}
-        checkpoint.save(ckpt_path, group=group, generation=state["gen"], algorithm=algo, history=history,
-                        failures=state["failures"], n_evals=state["n_evals"], meta=meta)
-        if bar is not None:
-            bar.update(1)
-        if callback is not None:
-            callback(group, state["gen"])
-    if bar is not None:
-        bar.close()
-    X, F, rank = algo.pop.get("X"), algo.pop.get("F"), algo.pop.get("rank")
-    front = np.flatnonzero(rank == 0)
-    best = compromise_index(F, front)
-    values_best = decode_candidate(ev, X[best])
-    names = [f"{kind}_{d}" for kind in ("mse", "one_minus_r") for d in ev.dof_names]
-    return JointFit(X=X, F=F, rank=rank, front=front, best=int(best), F_best=F[best], values_best=values_best,
-                    history=history, failures=state["failures"], n_evals=state["n_evals"],
-                    n_failed=state.get("n_failed", 0), pop_size=pop_size, generations=state["gen"],
-                    seconds=t_prev + time.perf_counter() - t0, dof_names=ev.dof_names, objective_names=names,
-                    F_identity=state["F_identity"], space=space)
-
-
 # ----------------------------------------------------------------------------- files
-
-
-def compromise_index(F, front) -> int:
-    """The compromise of a front: each objective scaled to [0, 1] over the front, the smallest sum (ties: the first)."""
-    Ff = F[front]
-    lo, hi = Ff.min(axis=0), Ff.max(axis=0)
-    span = np.where(hi > lo, hi - lo, 1.0)
-    return int(front[int(np.argmin(np.sum((Ff - lo) / span, axis=1)))])
-
-
-def decode_candidate(ev, x) -> dict:
-    """Physical values of one candidate (decision vector `x`) of evaluator `ev`: {muscle: force, velocity, fibre and
-    slack lengths, path [(point, body, pos)]}.  The length cap needs the candidate's own geometry."""
-    x = np.asarray(x, dtype=float)[None, :]
-    space = ev.space
-    shortest = np.min(np.stack([ev.geometry(x, r)[0].min(axis=1) for r in ev.refs]), axis=0)
-    vals = space.values(x, shortest)[0]
-    offs = space.offsets(x)
-    out = {}
-    for i, v in enumerate(space.muscles):
-        mu_ = ev.model.muscle(v.name)
-        path = []
-        for k, p in enumerate(mu_.path):
-            o = offs.get((i, k))
-            pos = np.asarray(p.pos) + (o[0] if o is not None else 0.0)
-            path.append((p.name, p.body, [float(c) for c in pos]))
-        out[v.name] = {"max_isometric_force": float(vals[i, 0]), "max_contraction_velocity": float(vals[i, 1]),
-                       "optimal_fiber_length": float(vals[i, 2]), "tendon_slack_length": float(vals[i, 3]),
-                       "path": path}
-    return out
 
 
 def _write_pareto(path: Path, ev, res) -> None:
@@ -449,7 +239,7 @@ def _write_specs(model, run_model, config, results, outdir: Path, seeds):
     write_spec(out, text)
     fitted = set_muscle_values(run_model, muscles, provenance=Provenance(kind="fitted", source=value_source),
                                name=name, description=description, source=str(out.resolve()))
-    mirror = _contralateral(base, config)
+    mirror = contralateral(base, config.mirror)
     if mirror is None:
         return out, None, fitted
     right = out.with_name(out.stem + "_right.yaml")
@@ -460,31 +250,11 @@ def _write_specs(model, run_model, config, results, outdir: Path, seeds):
     return out, right, fitted
 
 
-def _contralateral(base: Path, config) -> dict | None:
-    """How the fitted leg is mirrored: ``config.mirror``, else ``data/contralateral.yaml`` beside the spec
-    (species data, e.g. ``specs/drosophila/data/contralateral.yaml``); ``None``: no mirrored spec."""
-    from flycompile.spec.sidecar import find_sidecar, read_sidecar
-
-    if config.mirror is not None:
-        d, where = config.mirror, "the mirror setting"
-    else:
-        p = find_sidecar(base, CONTRALATERAL)
-        if p is None:
-            return None
-        d, where = read_sidecar(p), str(p)
-    plane, rename = d.get("plane"), d.get("rename") or []
-    ok = plane in ("xy", "yz", "xz") and isinstance(rename, list) and all(
-        isinstance(r, (list, tuple)) and len(r) == 2 and all(isinstance(x, str) for x in r) for r in rename)
-    if not ok:
-        raise FlycompileError(f"{where}: needs plane (xy, yz or xz) and rename [[from, to], ...], got {d!r}")
-    return {"plane": plane, "rename": [tuple(r) for r in rename], "description": d.get("description"),
-            "header": d.get("header") or "the fitted leg mirrored."}
-
-
 def _replays(model, fitted, config, outdir: Path) -> dict:
     """Whole-leg replay (ID → SO → FD, all joints free) of the original and the fitted model on each window."""
-    from flycompile.experiments.replay import ReplaySettings, replay, write_outputs
+    from flycompile.experiments.replay import write_outputs
     from flycompile.fit.problem import Window, load_window
+    from flycompile.sim.replay import ReplaySettings, replay
 
     # `fitted`: the fitted Model in memory, with the fit's armature when it ran with one (as its spec)
     out = {}

@@ -54,12 +54,10 @@ from dataclasses import dataclass, field
 from typing import Optional
 
 import numpy as np
-from pydantic import field_validator
-
 from flycompile.errors import FlycompileError
 from flycompile.fit.params import ParamSpace, Ranges
+from flycompile.fit.settings import CoreSimSettings
 from flycompile.parallel import Pool  # moved to flycompile.parallel; still importable from here
-from flycompile.sim.settings import SimSettings
 
 # ----------------------------------------------------------------------------- reference data
 
@@ -171,7 +169,7 @@ def static_opt_batch(params, L, V, R, tau_net, *, weight: float = 1e4, solver: s
 # ----------------------------------------------------------------------------- the evaluator
 
 
-class EvalSettings(SimSettings):
+class EvalSettings(CoreSimSettings):
     """The simulation settings (:class:`~flycompile.sim.settings.SimSettings`) and the scoring of a candidate."""
 
     penalty: float = 1e3
@@ -181,13 +179,6 @@ class EvalSettings(SimSettings):
     @property
     def updates_per_frame(self) -> int:  # the name before SimSettings
         return self.excitation_updates_per_frame
-
-    @field_validator("actuation")
-    @classmethod
-    def _core_only(cls, v):
-        if v != "core":
-            raise ValueError("the fit evaluates candidates with the reference core: actuation must be 'core'")
-        return v
 
 
 @dataclass
