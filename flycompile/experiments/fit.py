@@ -66,9 +66,8 @@ from flycompile.fit.settings import (MOTIONS, PAPER_CROSSOVER, PAPER_MUTATION,  
 
 
 class FitConfig(FitSettings, ExperimentConfig):
-    """The fit's settings; the simulation's (timestep, armature, excitation updates, instability limits) are
-    :class:`~flycompile.sim.settings.SimSettings`' (the same keys as replay's), the run's
-    :class:`~flycompile.fit.settings.FitSettings`'; these are what the experiment writes."""
+    """The fit's settings: :class:`~flycompile.fit.settings.FitSettings` (the simulation's, the same keys as replay's,
+    and the NSGA-II run's), then what the experiment writes (the fitted spec, its mirror, the replays, the plots)."""
 
     fitted_spec: Optional[str] = Field(default=None, description="where to write the fitted spec "
                                                                   "(default: <outdir>/<name>_fitted.yaml)")

@@ -244,3 +244,23 @@ def test_the_fitted_model_in_memory_is_the_fitted_spec(model, tmp_path, armature
     config = FitConfig.model_validate(_cfg(armature=armature, mirror={"plane": "xy", "rename": [["LF", "LX"]]}))
     _, right, _ = _write_specs(model, run_model, config, results, tmp_path / "m", [1])
     assert load_model(right).dof_names[0] == "joint_LXCoxa_yaw"
+
+
+def test_fit_machinery_lives_in_the_fit_package_and_the_core_check_once():
+    """experiments/fit.py is the config, `_run` and the writers: the machinery is flycompile.fit's (re-exported), and
+    the core-only actuation check is one validator that the experiment's config and the evaluator's settings share."""
+    import flycompile.experiments.fit as exp
+    from flycompile.fit import run, settings
+    from flycompile.fit.problem import EvalSettings
+
+    for name in ("JointFit", "fit_joint", "compromise_index", "decode_candidate", "CONTRALATERAL"):
+        assert getattr(exp, name) is getattr(run, name)
+    for name in ("WindowConfig", "PAPER_POPULATION", "PAPER_MUTATION", "PAPER_CROSSOVER", "MOTIONS"):
+        assert getattr(exp, name) is getattr(settings, name)
+    assert "_core_only" in vars(settings.CoreSimSettings)  # defined there, once
+    for cls in (exp.FitConfig, EvalSettings, settings.FitSettings):
+        assert issubclass(cls, settings.CoreSimSettings)
+        assert "_core_only" not in vars(cls)  # inherited, not restated
+        with pytest.raises(Exception, match="actuation must be 'core'"):
+            cls(actuation="native")
+    assert exp.FitConfig(actuation="core").actuation == "core"

@@ -133,3 +133,21 @@ def test_peer_spec_only_drops_passive_joint_properties(tmp_path):
         assert (a.name, a.axis, a.range, a.default) == (b.name, b.axis, b.range, b.default)
     # the peer as a Model transform (what the tests and benchmarks run) is the spec file's Model
     assert dataclasses.replace(osim_peer(base), source=peer.source) == peer
+
+
+def test_the_pipeline_lives_in_the_simulation_layer():
+    """experiments/replay.py is the config, `_run` and the writers; the pipeline is flycompile.sim.replay's and the
+    OpenSim peer flycompile.model.peer's, still importable from the experiment (its public path)."""
+    import flycompile.experiments.replay as exp
+    from flycompile.model import peer
+    from flycompile.sim import replay as pipeline
+
+    for name in ("ReplaySettings", "ForwardResult", "forward_replay", "tracking_metrics", "ReplayOutput", "replay"):
+        assert getattr(exp, name) is getattr(pipeline, name)
+    for name in ("osim_peer", "osim_peer_spec_text", "PEER_SOURCE"):
+        assert getattr(exp, name) is getattr(peer, name)
+    assert issubclass(exp.ReplayConfig, pipeline.ReplaySettings)
+    r = pipeline.ForwardResult(t=np.zeros(1), q=np.zeros((1, 1)), qd=np.zeros((1, 1)), activation=np.zeros((1, 1)),
+                               instability=None, steps=0, seconds=0.0)
+    with pytest.raises(Exception):  # a frozen result
+        r.steps = 1
