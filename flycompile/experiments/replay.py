@@ -45,10 +45,10 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Literal, Optional
+from typing import Any, Literal, Optional
 
 import numpy as np
-from pydantic import Field
+from pydantic import Field, field_validator
 
 from flycompile.errors import FlycompileError
 from flycompile.experiments.base import Experiment, ExperimentConfig
@@ -76,6 +76,19 @@ class ReplayConfig(ReplaySettings, ExperimentConfig):
                                       "recorded for another leg: e.g. 'LF' to replay walking.npz on leg RF (DoF "
                                       "names LF -> RF; a mirrored leg takes the same angles)")
     columns: Optional[dict[str, str]] = Field(default=None, description="{file column: DoF} if the file needs a mapping")
+    motion_options: dict[str, Any] = Field(
+        default_factory=dict, description="options of the motion file's loader, as in its .motion.yaml sidecar: "
+        "angle_unit ('rad'|'deg'), time_column, rate_hz, mask_column, nan ('error'|'mask'), missing, check_units "
+        "(e.g. --set 'motion_options={\"angle_unit\": \"deg\"}')")
+
+    @field_validator("motion_options")
+    @classmethod
+    def _known_motion_options(cls, v):
+        allowed = ("angle_unit", "time_column", "rate_hz", "mask_column", "nan", "missing", "check_units")
+        for k in v:
+            if k not in allowed:
+                raise ValueError(f"unknown motion option '{k}'. Valid options: {', '.join(allowed)}")
+        return v
     frames: Optional[tuple[int, int]] = Field(default=None, description="[start, stop) frames of the motion to replay")
     derivatives: Literal["motion", "opensim"] = Field(
         default="motion", description="qd, qdd as the motion file has them ('motion') or recomputed as OpenSim's "
@@ -223,11 +236,14 @@ def load_reference(model, cfg: ReplayConfig):
     if cfg.motion_leg and cfg.leg and cfg.motion_leg != cfg.leg:
         mo = _motion_for_leg(cfg, model)
     else:
-        mo = load_motion(cfg.motion, model, columns=cfg.columns)
+        mo = load_motion(cfg.motion, model, columns=cfg.columns, **cfg.motion_options)
     if cfg.frames is not None:
         a, b = cfg.frames
         if not (0 <= a < b <= mo.n_frames):
             raise FlycompileError(f"replay: frames {list(cfg.frames)} are outside the motion's 0..{mo.n_frames}")
+        if b - a < 2:
+            raise FlycompileError(f"replay: frames {list(cfg.frames)} hold {b - a} frame; a replay needs at least 2 "
+                                  "(velocities and accelerations come from neighbouring frames)")
         mo = Motion(t=mo.t[a:b], q=mo.q[a:b], qd=mo.qd[a:b], qdd=mo.qdd[a:b], mask=mo.mask[a:b],
                     dof_names=mo.dof_names, source=mo.source, provenance={**mo.provenance, "frames": [a, b]})
     if cfg.derivatives == "opensim":
@@ -240,7 +256,7 @@ def _motion_for_leg(cfg: ReplayConfig, model):
     from flycompile.motion.core import Motion, MotionError
     from flycompile.motion.formats import load_motion
 
-    raw = load_motion(cfg.motion, None, columns=cfg.columns)
+    raw = load_motion(cfg.motion, None, columns=cfg.columns, **cfg.motion_options)
     names = [n.replace(cfg.motion_leg, cfg.leg) for n in raw.dof_names]
     absent = [d for d in model.dof_names if d not in names]
     if absent:
@@ -269,7 +285,7 @@ class Replay(Experiment):
             from flycompile.motion.formats import load_motion
 
             try:
-                load_motion(config.motion, model, columns=config.columns)
+                load_motion(config.motion, model, columns=config.columns, **config.motion_options)
             except MotionError as e:
                 raise MotionError(f"{e}\n  model '{model.name}' has {len(roots)} legs ({', '.join(roots)}): to replay "
                                   f"one, set leg=<prefix>, e.g. --set leg={roots[0][:2]}") from None

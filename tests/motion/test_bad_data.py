@@ -360,3 +360,32 @@ def test_non_finite_velocity_column_is_named(tmp_path, foreleg, clip_columns):
     with pytest.raises(MotionError, match=r"v.csv:4: row 3, column 'qd_LFCoxa_roll' \(velocity_columns of DoF "
                                           r"'joint_LFCoxa_roll'\): inf \(1 inf in the column\).*velocity_columns"):
         load_motion(p, foreleg, columns=clip_columns, velocity_columns=vel)
+
+
+def test_replay_takes_the_loader_options_as_a_setting_and_refuses_a_one_frame_window(tmp_path):
+    """`--set motion_options=...` reaches the motion loader (degrees read as degrees); a 1-frame window is exit 1."""
+    import json
+    import subprocess
+    import sys
+
+    import numpy as np
+
+    from _data import ROOT
+
+    src = np.load(ROOT / "data" / "motions" / "walking.npz", allow_pickle=False)
+    names = [str(n) for n in src["dof_names"]]
+    csv = tmp_path / "deg.csv"
+    rows = ["time_s," + ",".join(f"q_{n}" for n in names)]
+    for t, q in zip(src["t"][:40], np.degrees(src["q"][:40])):
+        rows.append(",".join(repr(float(x)) for x in (t, *q)))
+    csv.write_text("\n".join(rows) + "\n")
+    run = [sys.executable, "-m", "flycompile.cli", "run", "replay", "--set", f"motion={csv}", "--set", "plots=false",
+           "--set", "forward=false", "--set", "progress=false"]
+    bad = subprocess.run(run + ["-o", str(tmp_path / "a")], capture_output=True, text=True, cwd=ROOT)
+    assert bad.returncode == 1 and "angle_unit" in bad.stderr, bad.stderr[-2000:]
+    good = subprocess.run(run + ["--set", json.dumps({"angle_unit": "deg"}).join(["motion_options=", ""]),
+                                 "-o", str(tmp_path / "b")], capture_output=True, text=True, cwd=ROOT)
+    assert good.returncode == 0, good.stderr[-2000:]
+    one = subprocess.run(run + ["--set", "motion_options={\"angle_unit\": \"deg\"}", "--set", "frames=[0,1]",
+                                "-o", str(tmp_path / "c")], capture_output=True, text=True, cwd=ROOT)
+    assert one.returncode == 1 and "at least 2" in one.stderr, one.stderr[-2000:]
