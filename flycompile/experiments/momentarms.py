@@ -27,9 +27,9 @@ it is opposite, verdict), ``summary.md`` (both tables, markdown), ``moment_arms_
 (one panel per DoF; muscles coloured by group, MuJoCo solid, OpenSim dashed), and
 ``summary.json`` (written by the Experiment base: max |MuJoCo − OpenSim|, counts, timings).
 
-Literature roles: read from the species' data beside the spec (``literature_roles.yaml`` in the
-spec file's folder, :mod:`flycompile.spec.literature`; for the bundled Drosophila specs,
-``specs/drosophila/literature_roles.yaml``: Miller numbering, roles from Soler et al. 2004 and
+Literature roles: read from the species' data beside the spec (``data/literature_roles.yaml`` beside
+the spec file, :mod:`flycompile.spec.literature`; for the bundled Drosophila specs,
+``specs/drosophila/data/literature_roles.yaml``: Miller numbering, roles from Soler et al. 2004 and
 Azevedo et al. 2024); a spec with no such file has none (``n/a``).  A declared
 action *agrees with the literature* when its role names one of the role words of the
 literature entry and its direction matches the DoF's named positive direction (``Dof.positive``:

@@ -1,6 +1,6 @@
 """Literature roles of a species' muscles: a data file kept beside the species' specs, its format and how it is found.
 
-A species folder (e.g. ``specs/drosophila/``) may hold ``literature_roles.yaml``: for each muscle, by
+A species' ``data/`` folder beside its specs (e.g. ``specs/drosophila/data/``) may hold ``literature_roles.yaml``: for each muscle, by
 its name in the specs, the role the literature gives it (verbatim), optionally its number in the
 literature's numbering and the roles a spec declares as actions from it, with one ``source`` for
 the table.  Generic code (the ``momentarms`` sign table) reads it through
@@ -67,10 +67,12 @@ def load_literature_roles(path: str | Path) -> LiteratureRoles:
 
 
 def literature_roles_beside(spec_file: str | Path | None) -> tuple[LiteratureRoles | None, Path | None]:
-    """The literature roles kept in the folder of a spec file, and that file; (None, None) when there are none."""
-    if not spec_file:
-        return None, None
-    path = Path(spec_file).parent / FILE_NAME
-    if not path.is_file():
+    """The literature roles kept beside a spec file (``data/literature_roles.yaml``, found as every species data
+    file is: :func:`flycompile.spec.sidecar.find_sidecar`, also beside the specs it extends), and that file;
+    (None, None) when there are none."""
+    from flycompile.spec.sidecar import find_sidecar
+
+    path = find_sidecar(spec_file, FILE_NAME) if spec_file else None
+    if path is None:
         return None, None
     return load_literature_roles(path), path

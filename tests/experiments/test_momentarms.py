@@ -252,13 +252,14 @@ def test_literature_check_rules(foreleg):
 
 
 def test_literature_roles_are_species_data_beside_the_spec(tmp_path):
-    """Any species: a literature_roles.yaml beside a spec gives its muscles literature roles (no names in code);
+    """Any species: a data/literature_roles.yaml beside a spec gives its muscles literature roles (no names in code);
     a malformed one is an error naming the file."""
     import shutil
 
     spec = tmp_path / TINY.name
     shutil.copyfile(TINY, spec)
-    (tmp_path / "literature_roles.yaml").write_text(
+    (tmp_path / "data").mkdir()
+    (tmp_path / "data" / "literature_roles.yaml").write_text(
         "source: test\nmuscles:\n  knee_flexor: {number: 7, role: tibia flexion, declared: [flexion]}\n")
     model = flycompile.load_model(spec)
     assert literature_roles(model) == {"knee_flexor": "tibia flexion"}
@@ -266,14 +267,14 @@ def test_literature_roles_are_species_data_beside_the_spec(tmp_path):
     assert ok["literature_role"] == "tibia flexion" and ok["role_agrees_literature"] == "yes"
     assert literature_check(model, "knee_flexor", "knee_pitch", +1, "extension")["role_agrees_literature"] == "no"
     assert literature_check(model, "knee_flexor", "knee_pitch", +1, "flexion", {})["role_agrees_literature"] == "n/a"
-    (tmp_path / "literature_roles.yaml").write_text("muscles:\n  knee_flexor: {rol: flexion}\n")
+    (tmp_path / "data" / "literature_roles.yaml").write_text("muscles:\n  knee_flexor: {rol: flexion}\n")
     with pytest.raises(FlycompileError, match="literature_roles.yaml"):
         literature_roles(model)
 
 
 @needs_foreleg
 def test_literature_table_names_the_foreleg_muscles(foreleg):
-    """The species' data beside the foreleg (specs/drosophila/literature_roles.yaml) names exactly its muscles;
+    """The species' data beside the foreleg (specs/drosophila/data/literature_roles.yaml) names exactly its muscles;
     a spec with no such file beside it has no literature roles."""
     assert set(literature_roles(foreleg)) == set(foreleg.muscle_names)
     assert literature_roles(flycompile.load_model(TINY)) == {}

@@ -30,7 +30,7 @@ def test_bundled_spec_matches_schema(schema, path):
 
 
 def test_species_literature_roles_are_valid():
-    assert ROLE_FILES, "specs/drosophila/literature_roles.yaml is bundled"
+    assert ROLE_FILES, "specs/drosophila/data/literature_roles.yaml is bundled"
     for path in ROLE_FILES:
         roles = load_literature_roles(path)
         assert roles.source and roles.muscles, path

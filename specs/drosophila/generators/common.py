@@ -1,7 +1,7 @@
 """What the Drosophila spec generators share: the bundled inputs, the foreleg's DoF naming, moment-arm geometry, text helpers.
 
 Inputs are the repository's own copies (``specs/drosophila/source/``, ``specs/drosophila/meshes/``,
-``data/recordings/``, ``specs/drosophila/literature_roles.yaml``); a missing one stops the
+``data/recordings/``, ``specs/drosophila/data/literature_roles.yaml``); a missing one stops the
 generator with its path (:func:`require`), and a mesh the .osim names but the bundle lacks is an
 error, not a spec without that mesh (:func:`import_source`).
 """
@@ -24,7 +24,7 @@ OSIM = DROSO / "source" / "flymimic_best_combined.osim"
 NMF_JSON = DROSO / "source" / "nmf_legs_LF_LM_LH.json"
 MESHES = DROSO / "meshes"
 FORELEG = DROSO / "foreleg.yaml"
-LITERATURE_ROLES = DROSO / "literature_roles.yaml"
+LITERATURE_ROLES = DROSO / "data" / "literature_roles.yaml"
 RECORDINGS = ROOT / "data" / "recordings"
 UNITS = "mm,g,s"
 
@@ -94,7 +94,7 @@ def find_mesh(name: str) -> Path:
 
 
 def literature_roles() -> LiteratureRoles:
-    """The foreleg muscles' literature roles (specs/drosophila/literature_roles.yaml)."""
+    """The foreleg muscles' literature roles (specs/drosophila/data/literature_roles.yaml)."""
     return load_literature_roles(require(LITERATURE_ROLES, "the literature roles"))
 
 
