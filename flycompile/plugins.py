@@ -10,6 +10,8 @@ public) is documented in docs/plugins.md.
 
 from __future__ import annotations
 
+import functools
+import sys
 from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
@@ -87,14 +89,24 @@ class Backend:
 
 
 def _entry_points(kind: str) -> dict[str, metadata.EntryPoint]:
-    group = GROUPS[kind]
+    return dict(_scan(GROUPS[kind], kind, tuple(sys.path)))
+
+
+@functools.lru_cache(maxsize=16)
+def _scan(group: str, kind: str, path: tuple[str, ...]) -> tuple[tuple[str, metadata.EntryPoint], ...]:
+    """The group's entry points, read once per ``sys.path`` (the lazily filled registry).
+
+    Reading the installed distributions' metadata costs ~10-30 ms, and simulations look the backend's options up
+    on every actuation they build; keyed on ``sys.path`` so a folder added at run time (a plugin installed into a
+    temporary folder, as the tests do) is seen.
+    """
     found: dict[str, metadata.EntryPoint] = {}
     for ep in metadata.entry_points(group=group):
         if ep.name in found and found[ep.name].value != ep.value:
             raise UnknownPluginError(
                 f"two {kind}s named '{ep.name}': {found[ep.name].value} and {ep.value}; uninstall one")
         found[ep.name] = ep
-    return found
+    return tuple(found.items())
 
 
 def available(kind: str) -> list[str]:
