@@ -71,7 +71,29 @@ def cmd_validate(args) -> int:
     model = load_model(spec)
     print(f"{spec}: valid ({len(model.bodies)} bodies, {len(model.dofs)} DoFs: {', '.join(model.dof_names)}; "
           f"{len(model.muscles)} muscles)")
+    # what the spec holds, so that a truncated or half-merged file shows
+    welds = sum(1 for j in model.joints if j.is_weld)
+    rows = [("bodies", [b.name for b in model.bodies], f"{welds} welded"),
+            ("DoFs", list(model.dof_names), f"{len(model.joints) - welds} joints"),
+            ("muscles", list(model.muscle_names), f"{sum(len(m.path) for m in model.muscles)} path points"),
+            ("landmarks", [lm.name for lm in model.landmarks], "")]
+    for what, names, extra in rows:
+        note = f" ({extra})" if extra and names else ""
+        print(f"  {len(names):3d} {what}{note}: {_compact(names)}")
     return 0
+
+
+def _compact(names: list, width: int = 200) -> str:
+    """Names joined by ', ', cut to about `width` characters with the count left out ('... and 12 more')."""
+    if not names:
+        return "(none)"
+    out, used = [], 0
+    for i, n in enumerate(names):
+        if used + len(n) > width and out:
+            return ", ".join(out) + f", ... and {len(names) - i} more"
+        out.append(n)
+        used += len(n) + 2
+    return ", ".join(out)
 
 
 def cmd_schema(args) -> int:

@@ -3,13 +3,19 @@
 A top-level ``mirror:`` is applied to the Spec first (:func:`flycompile.spec.mirror.mirror_spec`, the one
 reflection, shared with ``include: mirror``), and every mesh file is found here
 (:mod:`flycompile.model.assets`; ``load_model`` asks for it), once, for every backend.
+
+:func:`model_problems` is the part of validation that needs the lowered Model: every muscle's tendon
+slack length must be shorter than its longest path over the joint box (else the rigid-tendon fibre is
+never positive and the MJCF backend refuses the muscle).  ``lower`` runs it, so ``flycompile validate``
+and every load report it with file:line.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from flycompile.fixedorder import norm
+from flycompile.errors import Problem, SpecError
+from flycompile.fixedorder import apply, mul, norm
 from flycompile.model import ir as M
 from flycompile.model.assets import check_meshes
 from flycompile.spec.language import Frame, Spec, value_of
@@ -126,4 +132,103 @@ def lower(spec: Spec, *, source: str = "", find_meshes: bool = False, where=None
         gravity=_vec(spec.gravity, cv.acceleration),
         bodies=tuple(bodies), joints=tuple(joints), muscles=tuple(muscles), landmarks=landmarks,
     )
+    problems = [Problem(path, msg, where(path) if where is not None else None) for path, msg in model_problems(model)]
+    if problems:
+        raise SpecError(problems)
     return model
+
+
+# ---------------------------------------------------------------- checks on the lowered Model
+
+#: a muscle spanning more DoFs than this is checked at this many (seeded) corners of its box, not all 2^k
+MAX_CORNER_DOFS = 10
+
+
+def _rot_batch(axis, q: np.ndarray) -> np.ndarray:
+    """Rotation matrices (N, 3, 3) about a unit axis (Rodrigues, as kinematics.axis_angle_matrix), for N angles."""
+    x, y, z = axis
+    c, s = np.cos(q), np.sin(q)
+    C = 1.0 - c
+    return np.stack([np.stack([c + x * x * C, x * y * C - z * s, x * z * C + y * s], -1),
+                     np.stack([y * x * C + z * s, c + y * y * C, y * z * C - x * s], -1),
+                     np.stack([z * x * C - y * s, z * y * C + x * s, c + z * z * C], -1)], -2)
+
+
+def _chain(model: M.Model, muscle: M.Muscle):
+    """The joints (parents first) between the muscle's path bodies and their lowest common ancestor."""
+    def up(b):
+        out = [b]
+        while out[-1] != M.GROUND:
+            out.append(model.joint_of(out[-1]).parent)
+        return out
+
+    chains = [up(p.body) for p in muscle.path]
+    common = set.intersection(*(set(c) for c in chains))
+    root = next(a for a in chains[0] if a in common)
+    needed = set()
+    for c in chains:
+        for b in c:
+            if b == root:
+                break
+            needed.add(b)
+    return root, [j for j in model.joints if j.child in needed]
+
+
+def path_length_batch(model: M.Model, muscle: M.Muscle, root: str, joints: list, Q: dict) -> np.ndarray:
+    """Path lengths (N,) with DoF values ``Q[name]`` (N,) for the DoFs of `joints` (vectorised forward kinematics)."""
+    n = len(next(iter(Q.values()))) if Q else 1
+    R = {root: np.broadcast_to(np.eye(3), (n, 3, 3))}
+    t = {root: np.zeros((n, 3))}
+    for j in joints:
+        Pf, Rc = j.parent_frame.matrix(), j.child_frame.matrix()
+        Rj = mul(R[j.parent], Pf)
+        tj = t[j.parent] + apply(R[j.parent], np.asarray(j.parent_frame.translation, dtype=float))
+        for d in j.dofs:
+            Rj = mul(Rj, _rot_batch(d.axis, Q[d.name]))
+        R[j.child] = mul(Rj, Rc.T)
+        t[j.child] = tj - apply(R[j.child], np.asarray(j.child_frame.translation, dtype=float))
+    pts = np.stack([t[p.body] + apply(R[p.body], np.asarray(p.pos, dtype=float)) for p in muscle.path], axis=1)
+    return np.sum(np.linalg.norm(np.diff(pts, axis=1), axis=2), axis=1)
+
+
+def longest_path(model: M.Model, muscle: M.Muscle) -> tuple[float, dict]:
+    """The longest path length (mm) of `muscle` at the corners, centre and face centres of its spanned joint box.
+
+    The MJCF backend's length-range search visits the same points (and more), so its maximum is at least this.
+    Returns (length, the DoF values where it is reached).
+    """
+    root, joints = _chain(model, muscle)
+    dofs = [d for j in joints for d in j.dofs]
+    if not dofs:
+        return float("nan"), {}
+    k = len(dofs)
+    if k <= MAX_CORNER_DOFS:
+        U = np.array(np.meshgrid(*[[0.0, 1.0]] * k, indexing="ij")).reshape(k, -1).T
+    else:
+        U = np.random.default_rng(0).integers(0, 2, size=(2 ** MAX_CORNER_DOFS, k)).astype(float)
+    faces = np.full((2 * k + 1, k), 0.5)
+    for i in range(k):
+        faces[2 * i, i], faces[2 * i + 1, i] = 0.0, 1.0
+    U = np.vstack([U, faces])
+    lo = np.array([d.range[0] for d in dofs])
+    hi = np.array([d.range[1] for d in dofs])
+    X = lo + U * (hi - lo)
+    L = path_length_batch(model, muscle, root, joints, {d.name: X[:, i] for i, d in enumerate(dofs)})
+    i = int(np.argmax(L))
+    return float(L[i]), {d.name: float(X[i, c]) for c, d in enumerate(dofs)}
+
+
+def model_problems(model: M.Model) -> list[tuple[tuple, str]]:
+    """(spec path, message) of what the lowered `model` cannot be compiled with (see the module docstring)."""
+    out = []
+    for mi, m in enumerate(model.muscles):
+        longest, at = longest_path(model, m)
+        if not np.isfinite(longest):
+            continue  # a muscle spanning no DoF: reported by the spec's checks
+        if not longest > m.tendon_slack_length:
+            pose = ", ".join(f"{k} = {v:.4g}" for k, v in at.items())
+            out.append((("muscles", mi, "tendon_slack_length"),
+                        f"tendon slack length {m.tendon_slack_length:g} mm of muscle '{m.name}' is not shorter than "
+                        f"its longest path, {longest:g} mm (at {pose} rad): the (rigid-tendon) fibre would never have "
+                        "a positive length; shorten tendon_slack_length or check the path points"))
+    return out

@@ -19,6 +19,7 @@ from typing import Annotated, Literal, Optional, Union
 from pydantic import (
     AfterValidator,
     BaseModel,
+    BeforeValidator,
     ConfigDict,
     Field,
     field_validator,
@@ -45,6 +46,18 @@ def _finite(v: float) -> float:
 FiniteFloat = Annotated[float, Field(allow_inf_nan=True)]
 
 
+def _not_bool(v):
+    # YAML 1.1 reads yes/no/on/off/true/false as booleans, and pydantic would take True for 1.0
+    if isinstance(v, bool):
+        raise ValueError(f"must be a number, got the YAML boolean {v!r} (yes, no, on, off, true and false are "
+                         "booleans in YAML)")
+    return v
+
+
+#: every number of the language: not a boolean, finite (NaN and ±inf are errors wherever they are written)
+Real = Annotated[float, BeforeValidator(_not_bool), AfterValidator(_finite)]
+
+
 class Provenance(StrictModel):
     """Where a number (or a whole element) comes from."""
 
@@ -55,12 +68,12 @@ class Provenance(StrictModel):
 class Quantity(StrictModel):
     """A number with its provenance."""
 
-    value: float
+    value: Real
     provenance: ProvenanceKind = Field(description="measured | estimated | fitted | derived | literature")
     source: str = ""
 
 
-Number = Union[float, Quantity]
+Number = Union[Real, Quantity]
 
 
 def _positive(x):
@@ -88,7 +101,7 @@ def value_of(x: Optional[Number]) -> Optional[float]:
     return x.value if isinstance(x, Quantity) else float(x)
 
 
-Vec3 = tuple[float, float, float]
+Vec3 = tuple[Real, Real, Real]
 
 
 def _check_vec_finite(v):
@@ -107,6 +120,11 @@ class Units(StrictModel):
     force: Optional[Literal["N", "mN", "uN", "nN"]] = Field(
         default=None,
         description="unit of forces; must equal mass*length/time^2 if given (e.g. uN for g, mm, s)",
+    )
+    check_scale: bool = Field(
+        default=True,
+        description="check that gravity, lengths and masses are of insect scale in these units (a wrong unit "
+        "shows as a leg of 1000 m or gravity of 1000 g); false for a model that really is outside it",
     )
 
 
@@ -133,7 +151,7 @@ class Body(StrictModel):
     parent: str = Field(description="parent body name, or 'ground'")
     mass: PositiveNumber = Field(description="mass (mass unit)")
     com: Vec3 = Field(default=(0.0, 0.0, 0.0), description="centre of mass in the body frame (length unit)")
-    inertia: tuple[float, float, float, float, float, float] = Field(
+    inertia: tuple[Real, Real, Real, Real, Real, Real] = Field(
         description="[Ixx, Iyy, Izz, Ixy, Ixz, Iyz] about the centre of mass (mass*length^2)"
     )
     frame: Optional[Frame] = Field(
@@ -150,11 +168,11 @@ class Dof(StrictModel):
 
     name: str
     axis: Vec3 = Field(description="rotation axis in the joint frame (normalised on lowering)")
-    range: tuple[float, float] = Field(description="[min, max] (angle unit)")
-    default: float = Field(description="default angle (angle unit)")
+    range: tuple[Real, Real] = Field(description="[min, max] (angle unit)")
+    default: Real = Field(description="default angle (angle unit)")
     positive: str = Field(default="", description="name of the positive direction, e.g. 'flexion'")
     stiffness: NonNegativeNumber = Field(default=0.0, description="passive stiffness (force*length per angle unit)")
-    spring_ref: Optional[float] = Field(default=None, description="spring reference angle (default: `default`)")
+    spring_ref: Optional[Real] = Field(default=None, description="spring reference angle (default: `default`)")
     damping: NonNegativeNumber = Field(default=0.0, description="passive damping (force*length*time per angle unit)")
     armature: NonNegativeNumber = Field(default=0.0, description="rotor inertia added to the DoF (mass*length^2)")
     clamped: bool = Field(default=True, description="whether the range is enforced as a limit")
@@ -232,7 +250,7 @@ class Muscle(StrictModel):
     pennation_angle: NonNegativeNumber = Field(default=0.0, description="pennation at optimal fibre length (angle unit)")
     activation_time_constant: PositiveNumber = Field(default=0.01, description="(time unit)")
     deactivation_time_constant: PositiveNumber = Field(default=0.04, description="(time unit)")
-    minimum_activation: float = Field(default=0.01, ge=0.0, lt=1.0)
+    minimum_activation: Real = Field(default=0.01, ge=0.0, lt=1.0)
     fiber_damping: NonNegativeNumber = Field(default=0.1, description="normalised fibre damping (Millard 2013)")
     ignore_tendon_compliance: bool = True
     actions: list[Action] = Field(default_factory=list)
