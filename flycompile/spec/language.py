@@ -68,7 +68,7 @@ class Provenance(StrictModel):
 class Quantity(StrictModel):
     """A number with its provenance."""
 
-    value: Real
+    value: Annotated[float, BeforeValidator(_not_bool)]  # finite: checked by the Number types that hold it
     provenance: ProvenanceKind = Field(description="measured | estimated | fitted | derived | literature")
     source: str = ""
 
@@ -90,8 +90,10 @@ def _nonnegative(x):
     return x
 
 
-PositiveNumber = Annotated[Number, AfterValidator(_positive)]
-NonNegativeNumber = Annotated[Number, AfterValidator(_nonnegative)]
+# the range checks of these say "a finite number > 0", so their plain member leaves finiteness to them
+_Plain = Annotated[float, BeforeValidator(_not_bool)]
+PositiveNumber = Annotated[Union[_Plain, Quantity], AfterValidator(_positive)]
+NonNegativeNumber = Annotated[Union[_Plain, Quantity], AfterValidator(_nonnegative)]
 
 
 def value_of(x: Optional[Number]) -> Optional[float]:

@@ -255,7 +255,7 @@ def _units_of(u) -> dict:
     if not isinstance(u, dict):
         return {}
     return {"length": u.get("length"), "mass": u.get("mass"), "time": u.get("time", "s"),
-            "angle": u.get("angle", "rad"), "force": u.get("force"), "check_scale": u.get("check_scale", True)}
+            "angle": u.get("angle", "rad"), "force": u.get("force")}
 
 
 class _Renamer:

@@ -38,20 +38,22 @@ BOUNDS = {
     # fibre and tendon lengths divide the muscle's normalised lengths and its damping
     "muscle length": (1e-6, 1e6, _LEN, "lengths are divided by (normalised fibre length, damping); "
                       "1 nm .. 1 km"),
-    "mass": (1e-12, 1e6, "g", "MuJoCo refuses moving bodies lighter than 1e-15 (mjMINVAL); 1e6 g keeps "
+    "mass": (1e-12, 1e9, "g", "MuJoCo refuses moving bodies lighter than 1e-15 (mjMINVAL); 1e6 g keeps "
              "forces finite"),
-    "inertia": (0.0, 1e18, "g*mm^2", "mass x length^2 at the mass and position bounds"),
-    "angle": (0.0, 4 * math.pi, "rad", "more than two turns: degrees written with `angle: rad`?"),
-    "stiffness": (0.0, 1e12, "uN*mm/rad", "1e308 overflowed the spring torque"),
-    "damping": (0.0, 1e12, "uN*mm*s/rad", "float range of the damping torque"),
-    "armature": (0.0, 1e12, "g*mm^2", "float range of the joint inertia"),
-    "force": (1e-6, 1e12, "uN", "MuJoCo refuses a muscle of 5e-324 uN; 1e12 uN is 1 MN"),
+    "inertia": (0.0, 1e21, "g*mm^2", "mass x length^2 at the mass and position bounds"),
+    "area": (0.0, 1e12, "mm^2", "float range of a cross-section"),
+    # sin and cos lose all precision beyond ~1e15 rad; more than two turns is a unit check (SCALE)
+    "angle": (0.0, 1e6, "rad", "sin and cos of larger angles lose their precision"),
+    "stiffness": (0.0, 1e18, "uN*mm/rad", "1e308 overflowed the spring torque"),
+    "damping": (0.0, 1e18, "uN*mm*s/rad", "float range of the damping torque"),
+    "armature": (0.0, 1e18, "g*mm^2", "float range of the joint inertia"),
+    "force": (1e-6, 1e18, "uN", "MuJoCo refuses a muscle of 5e-324 uN; 1e18 uN is 1e12 N"),
     "rate": (1e-3, 1e6, "1/s", "the tendon damping divides by l_opt*v_max (5e-324 divided by zero)"),
-    "time": (1e-6, 1e3, "s", "MuJoCo refuses time constants of 1e-30 s; 1 us is 100x faster than any muscle"),
+    "time": (1e-9, 1e6, "s", "MuJoCo refuses time constants of 1e-30 s (its mjMINVAL is 1e-15)"),
     # normalised by F_max/(l_opt v_max); Millard et al. 2013 use 0.1; 1e30 made MuJoCo refuse the tendon
     "fiber damping": (0.0, 10.0, "", "Millard's normalised damping (0.1 in Millard et al. 2013)"),
     "scale": (1e-6, 1e6, "", "MuJoCo refuses a mesh scale of 0"),
-    "gravity": (0.0, 1e12, "mm/s^2", "float range"),
+    "gravity": (0.0, 1e15, "mm/s^2", "float range of weights"),
     # OpenSim's Millard2012EquilibriumMuscle needs the pennation at optimal fibre length below its
     # maximum_pennation_angle (acos(0.1), 84.26 deg); the fibre height l_opt*sin(alpha) diverges at pi/2
     "pennation": (0.0, math.acos(0.1), "rad", "OpenSim's maximum pennation angle acos(0.1)"),
@@ -214,9 +216,13 @@ def _name_problems(spec: Spec) -> list:
         for di, d in enumerate(j.dofs):
             check(("joints", ji, "dofs", di, "name"), d.name, "DoF")
     sites: dict[str, tuple] = {}
+    seen_muscles: set = set()
     for mi, m in enumerate(spec.muscles):
         check(("muscles", mi, "name"), m.name, "muscle")
         check(("muscles", mi, "group"), m.group, "group", optional=True)
+        if m.name in seen_muscles:
+            continue  # a duplicate muscle name is reported once, above
+        seen_muscles.add(m.name)
         points: dict[str, int] = {}
         for pi, p in enumerate(m.path):
             check(("muscles", mi, "path", pi, "name"), p.name, "path point", optional=True)
@@ -234,7 +240,7 @@ def _name_problems(spec: Spec) -> list:
             sites.setdefault(site, (("muscles", mi, "path", pi), f"point '{name}' of muscle '{m.name}'"))
     for li, lm in enumerate(spec.landmarks):
         check(("landmarks", li, "name"), lm.name, "landmark")
-        if lm.name in sites:
+        if lm.name in sites and sites[lm.name][0][0] != "landmarks":  # duplicate landmarks: reported above
             out.append((("landmarks", li, "name"), f"landmark '{lm.name}' has the MuJoCo site name of "
                         f"{sites[lm.name][1]}; rename one"))
         sites.setdefault(lm.name, (("landmarks", li), f"landmark '{lm.name}'"))
@@ -332,7 +338,7 @@ def _number_problems(spec: Spec) -> list:
         force_at = "max_isometric_force" if m.max_isometric_force is not None else "specific_tension"
         bound(path + (force_at,), m.max_isometric_force_value(), "force", cv.force)
         if m.pcsa is not None:
-            bound(path + ("pcsa",), value_of(m.pcsa), "inertia", cv.area)  # float range of an area
+            bound(path + ("pcsa",), value_of(m.pcsa), "area", cv.area)
         bound(path + ("optimal_fiber_length",), value_of(m.optimal_fiber_length), "muscle length", cv.length)
         bound(path + ("tendon_slack_length",), value_of(m.tendon_slack_length), "muscle length", cv.length)
         bound(path + ("max_contraction_velocity",), value_of(m.max_contraction_velocity), "rate", cv.rate)
@@ -373,6 +379,7 @@ SCALE = {
     "gravity": (1 / 20, 20.0),  # times Earth's: Mars and the Moon are inside; a m/mm or s/ms mix-up is 1000x out
     "length": (1e-3, 1e3),  # mm, the largest length written: 1 um .. 1 m (legs of insects are 0.1 .. 300 mm)
     "mass": (1e-9, 200.0),  # g, all bodies: 1 ng .. 200 g (the heaviest insects weigh ~70 g)
+    "angle": 4 * math.pi,  # rad, joint ranges and frame rotations: two turns (a hinge of insects turns < 1)
 }
 
 
@@ -404,7 +411,6 @@ def _scale_problems(spec: Spec) -> list:
                         fix = f"; in length: {length}, time: {time} it is {rr:.3g} g"
             out.append((("gravity",), f"gravity is {r:.3g} times Earth's in the declared units (length: {u.length}, "
                         f"time: {u.time}): almost certainly a unit mistake{fix}{off}"))
-    lengths = [("bodies", i, "com") for i in range(len(spec.bodies))]
     biggest, where = 0.0, None
 
     def consider(path, v):
@@ -423,7 +429,6 @@ def _scale_problems(spec: Spec) -> list:
     for mi, m in enumerate(spec.muscles):
         for pi, p in enumerate(m.path):
             consider(("muscles", mi, "path", pi, "pos"), p.pos)
-    del lengths
     if where is not None:
         mm = float(cv.length(biggest))
         lo, hi = SCALE["length"]
@@ -431,6 +436,21 @@ def _scale_problems(spec: Spec) -> list:
             fix = _unit_fix(mm, LENGTH_TO_MM, u.length, (0.05, 300.0))
             out.append((where, f"the longest length in the spec is {biggest:g} {u.length} = {mm / 1e3:g} m: not an "
                         f"insect leg ({lo:g} .. {hi:g} mm); almost certainly a unit mistake{fix}{off}"))
+    turns = []
+    for ji, j in enumerate(spec.joints):
+        for di, d in enumerate(j.dofs):
+            for k, x in enumerate(d.range):
+                turns.append((("joints", ji, "dofs", di, "range", k), x))
+    for ji, j in enumerate(spec.joints):
+        for side in ("parent_frame", "child_frame"):
+            for k, x in enumerate(getattr(j, side).rotation_xyz):
+                turns.append((("joints", ji, side, "rotation_xyz", k), x))
+    for path, x in turns:
+        rad = float(cv.angle(x))
+        if abs(rad) > SCALE["angle"]:
+            fix = "; if the numbers are in degrees, declare angle: deg" if u.angle == "rad" else ""
+            out.append((path, f"angle {x:g} {u.angle} is more than two turns: almost certainly a unit mistake{fix}{off}"))
+            break  # one is enough to show the unit
     total = sum(float(cv.mass(value_of(b.mass))) for b in spec.bodies)
     lo, hi = SCALE["mass"]
     if math.isfinite(total) and not lo <= total <= hi:

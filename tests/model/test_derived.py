@@ -26,8 +26,9 @@ from flycompile.units import Converter
 from _data import ROOT
 
 TWO_LINK = ROOT / "specs" / "tiny" / "two_link.yaml"
-UNITS = {"um": "{length: um, mass: g, time: s, angle: deg, force: nN}",
-         "m": "{length: m, mass: kg, time: ms, angle: rad, force: kN}",
+# check_scale: false: the numbers read in these units are no insect (a 1 um or a 1 m leg); the round trip is the point
+UNITS = {"um": "{length: um, mass: g, time: s, angle: deg, force: nN, check_scale: false}",
+         "m": "{length: m, mass: kg, time: ms, angle: rad, force: kN, check_scale: false}",
          "mm": "{length: mm, mass: g, time: s, angle: deg, force: uN}"}
 
 
@@ -36,6 +37,8 @@ def _spec(tmp_path, which: str):
     text = TWO_LINK.read_text().replace("{length: mm, mass: g, time: s, angle: deg, force: uN}", UNITS[which])
     if which == "m":  # kN is not a unit of the language: kg*m/ms^2 = 1e6 N; state no force unit
         text = text.replace(", force: kN", "")
+        # 5 (degrees) read as radians is past OpenSim's maximum pennation (acos 0.1): 0.0873 rad is the 5 degrees
+        text = text.replace("pennation_angle: 5\n", "pennation_angle: 0.0873\n")
     p = tmp_path / f"two_link_{which}.yaml"
     p.write_text(text)
     return p

@@ -194,7 +194,7 @@ def test_include_cycles_and_top_level_mirrors_are_refused(tmp_path):
 
 def test_units_must_agree(tmp_path):
     d = yaml.safe_load(TINY.read_text())
-    d["units"].update(length="um", force="nN")
+    d["units"].update(length="um", force="nN", check_scale=False)  # a 1 um leg: valid only without the scale check
     write(tmp_path / "um.yaml", yaml.safe_dump(d))
     p = write(tmp_path / "p.yaml", "name: p\nunits: {length: mm, mass: g, time: s, angle: deg, force: uN}\n"
               "include:\n  - {spec: um.yaml}\n")
