@@ -43,6 +43,8 @@ def main(argv=None) -> int:
         except ImportError:
             osim = False
             print("opensim is not installed: the .osim files are not loaded")
+        else:
+            opensim.Logger.setLevelString("off")  # its per-component info lines
     counts: Counter = Counter()
     unlocated = 0
     examples: dict = defaultdict(list)
@@ -65,6 +67,7 @@ def main(argv=None) -> int:
                 examples["clean error without file:line"].append((name, desc, detail))
             if outcome in F.BAD:
                 examples[outcome].append((name, desc, detail))
+                print(f"  BAD {outcome}: {name}: {desc[:200]}\n    {detail[:400]}", file=sys.stderr, flush=True)
             n = sum(counts.values())
             if n % 100 == 0:
                 print(f"  {n} cases, {time.perf_counter() - t0:.0f} s: " +

@@ -295,7 +295,8 @@ def _opensim_check(artifact) -> tuple[str, str]:
     with tempfile.TemporaryDirectory(prefix="fuzz-osim-") as tmp:
         paths = artifact.write(Path(tmp))
         level = opensim.Logger.getLevelString()
-        opensim.Logger.setLevelString("off")
+        if level.lower() != "off":
+            opensim.Logger.setLevelString("off")
         try:
             model = opensim.Model(str(paths[0]))
             state = model.initSystem()
@@ -305,7 +306,8 @@ def _opensim_check(artifact) -> tuple[str, str]:
         except Exception as e:  # noqa: BLE001 - OpenSim raises RuntimeError with its message
             return "engine refuses", f"OpenSim: {str(e)[:300]}"
         finally:
-            opensim.Logger.setLevelString(level)
+            if level.lower() != "off":
+                opensim.Logger.setLevelString(level)
     if not all(_m.isfinite(x) for x in lengths):
         return "non-finite", "OpenSim: non-finite muscle length at the default pose"
     return "valid", ""

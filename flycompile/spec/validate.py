@@ -379,16 +379,22 @@ SCALE = {
     "gravity": (1 / 20, 20.0),  # times Earth's: Mars and the Moon are inside; a m/mm or s/ms mix-up is 1000x out
     "length": (1e-3, 1e3),  # mm, the largest length written: 1 um .. 1 m (legs of insects are 0.1 .. 300 mm)
     "mass": (1e-9, 200.0),  # g, all bodies: 1 ng .. 200 g (the heaviest insects weigh ~70 g)
+    # a muscle's force over the weight of all bodies: insect leg muscles pull 10^2 times the weight (the bundled
+    # stick insect 200x, the fly ~100x); 10^5 times is a unit mistake, and a muscle that strong against these
+    # masses makes MuJoCo's step diverge (a fuzzed 10^11 uN muscle on a 36 mg leg)
+    "force": 1e5,
     "angle": 4 * math.pi,  # rad, joint ranges and frame rotations: two turns (a hinge of insects turns < 1)
 }
 
 
 def _unit_fix(value_internal: float, table: dict, declared: str, target: tuple[float, float]) -> str:
-    """'length: um' style hint: the declared unit that would bring the number into `target`."""
-    factor = table[declared]
-    raw = value_internal / factor
-    fits = [u for u, f in table.items() if u != declared and target[0] <= raw * f <= target[1]]
-    return f"; if the numbers are in {fits[0]}, declare it" if fits else ""
+    """'if the numbers are in mm, declare it': the unit that brings the number nearest the middle of `target`
+    (log scale), among those that bring it into `target`."""
+    raw = value_internal / table[declared]
+    mid = (math.log10(target[0]) + math.log10(target[1])) / 2
+    fits = sorted((abs(math.log10(raw * f) - mid), u) for u, f in table.items()
+                  if u != declared and raw > 0 and target[0] <= raw * f <= target[1])
+    return f"; if the numbers are in {fits[0][1]}, declare it" if fits else ""
 
 
 def _scale_problems(spec: Spec) -> list:
@@ -433,7 +439,7 @@ def _scale_problems(spec: Spec) -> list:
         mm = float(cv.length(biggest))
         lo, hi = SCALE["length"]
         if not lo <= mm <= hi:
-            fix = _unit_fix(mm, LENGTH_TO_MM, u.length, (0.05, 300.0))
+            fix = _unit_fix(mm, LENGTH_TO_MM, u.length, (0.1, 100.0))
             out.append((where, f"the longest length in the spec is {biggest:g} {u.length} = {mm / 1e3:g} m: not an "
                         f"insect leg ({lo:g} .. {hi:g} mm); almost certainly a unit mistake{fix}{off}"))
     turns = []
@@ -452,9 +458,17 @@ def _scale_problems(spec: Spec) -> list:
             out.append((path, f"angle {x:g} {u.angle} is more than two turns: almost certainly a unit mistake{fix}{off}"))
             break  # one is enough to show the unit
     total = sum(float(cv.mass(value_of(b.mass))) for b in spec.bodies)
+    weight = total * EARTH_G  # uN
+    for mi, m in enumerate(spec.muscles):
+        f = float(cv.force(m.max_isometric_force_value()))
+        if weight > 0 and math.isfinite(f) and f > SCALE["force"] * weight:
+            at = "max_isometric_force" if m.max_isometric_force is not None else "specific_tension"
+            out.append((("muscles", mi, at), f"muscle '{m.name}' pulls {f:g} uN, {f / weight:.3g} times the weight of "
+                        f"all bodies ({weight:g} uN): almost certainly a unit mistake (force or mass), and too stiff "
+                        f"to simulate{off}"))
     lo, hi = SCALE["mass"]
     if math.isfinite(total) and not lo <= total <= hi:
-        fix = _unit_fix(total, MASS_TO_G, u.mass, (1e-7, 10.0))
+        fix = _unit_fix(total, MASS_TO_G, u.mass, (1e-6, 1.0))
         out.append((("units", "mass"), f"the bodies weigh {total:g} g in all (mass: {u.mass}): not an insect "
                     f"({lo:g} .. {hi:g} g); almost certainly a unit mistake{fix}{off}"))
     return out
