@@ -404,7 +404,7 @@ def _scale_problems(spec: Spec) -> list:
     cv = Converter.of(u)
     out = []
     off = " (units.check_scale: false if the model really is outside insect scale)"
-    g = math.sqrt(sum(float(cv.acceleration(x)) ** 2 for x in spec.gravity))
+    g = math.hypot(*(float(cv.acceleration(x)) for x in spec.gravity))  # hypot: no overflow
     if g > 0 and math.isfinite(g):
         r = g / EARTH_G
         lo, hi = SCALE["gravity"]
@@ -421,7 +421,7 @@ def _scale_problems(spec: Spec) -> list:
 
     def consider(path, v):
         nonlocal biggest, where
-        n = math.sqrt(sum(float(x) ** 2 for x in v))
+        n = math.hypot(*(float(x) for x in v))
         if math.isfinite(n) and n > biggest:
             biggest, where = n, path
 

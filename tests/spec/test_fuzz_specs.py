@@ -1,0 +1,55 @@
+"""The spec fuzzer, CI-sized: a spec `validate` accepts compiles to both targets and simulates in MuJoCo.
+
+Hypothesis draws mutations of the bundled specs (tests/_fuzz_specs.py: deleted keys, changed types,
+NaN/±inf/negative/huge/subnormal numbers, renamed bodies, duplicates, broken YAML, byte flips, truncation,
+other encodings, binary junk, aliases).  For each: validate; if accepted, compile both targets in memory and
+load the MJCF in MuJoCo (mj_forward and 200 steps from the default pose, finite).  No case may give an
+internal error (anything but a FlycompileError), an accepted spec that fails to compile, one MuJoCo refuses
+or one with a non-finite state.  Derandomized (the same cases every run) and sized to ~40 s of one core,
+leaning on the small specs; benchmarks/fuzz_specs.py is the long run (>= 2,000 cases, also OpenSim).
+"""
+
+from __future__ import annotations
+
+from hypothesis import HealthCheck, given, settings
+
+import _fuzz_specs as F
+
+#: the CI run's specs: the small ones mostly (a foreleg compile takes ~0.7 s), one extends chain with mirror:
+CI_BASES = {"specs/tiny/two_link.yaml": 8, "specs/stick_insect/foreleg.yaml": 3, "specs/drosophila/foreleg.yaml": 1,
+            "specs/drosophila/foreleg_fitted_right.yaml": 1}
+CI_CASES = 150
+
+
+@settings(max_examples=CI_CASES, deadline=None, database=None, derandomize=True,
+          suppress_health_check=list(HealthCheck))
+@given(F.cases(CI_BASES))
+def test_an_accepted_spec_compiles_and_simulates(tmp_path_factory, case):
+    name, desc, raw = case
+    folder = tmp_path_factory.mktemp("fuzz", numbered=True)
+    outcome, detail = F.run_case(raw, folder=folder, osim=False)
+    assert outcome in ("clean error", "valid"), f"{outcome}: {name}: {desc}\n{detail}"
+    # a clean error names where: every SpecError of a mutated spec has a file:line
+    assert not detail, f"{name}: {desc}: {detail}"
+
+
+def test_the_fuzzer_can_tell_a_bad_case(tmp_path):
+    """The runner is not blind: a spec the validator would accept but MuJoCo cannot simulate is classified as bad."""
+    import dataclasses
+
+    from flycompile import compile_model, load_model
+
+    assert F.run_case(b"\x00\x01", folder=tmp_path)[0] == "clean error"
+    data, text = F.base("specs/tiny/two_link.yaml")
+    assert F.run_case(text.encode(), folder=tmp_path)[0] == "valid"
+    # a Model with a 1e300 spring stretched at the default pose, built behind the validator's back: non-finite
+    (tmp_path / "ok.yaml").write_text(text)
+    model = load_model(tmp_path / "ok.yaml")
+    bad = dataclasses.replace(model, joints=tuple(
+        dataclasses.replace(j, dofs=tuple(dataclasses.replace(d, stiffness=1e300, armature=0.0) for d in j.dofs),
+                            ) for j in model.joints))
+    bad = dataclasses.replace(bad, joints=tuple(
+        dataclasses.replace(j, dofs=tuple(dataclasses.replace(d, spring_ref=d.spring_ref + 1.0) for d in j.dofs))
+        for j in bad.joints))
+    outcome, _ = F._mujoco_check(compile_model(bad, "mjcf"))
+    assert outcome == "non-finite"
