@@ -21,7 +21,7 @@ import numpy as np
 
 from flycompile.errors import suggest
 from flycompile.spec.language import Spec, value_of
-from flycompile.units import ANGLE_TO_RAD, FORCE_SI, LENGTH_TO_MM, MASS_TO_G, TIME_TO_S, Converter, derived_force_si
+from flycompile.units import FORCE_SI, LENGTH_TO_MM, MASS_TO_G, TIME_TO_S, Converter, derived_force_si
 
 #: names the engines accept: OpenSim refuses whitespace and \ / * + in component names (they are path
 #: separators and wildcards of its ComponentPath), MuJoCo an empty name; XML comments cannot hold "--"
@@ -268,7 +268,8 @@ def _number_problems(spec: Spec) -> list:
     cv = Converter.of(spec.units)
     out = []
 
-    def bound(path, x, kind, convert, *, positive=False, lo_open=False):
+    def bound(path, x, kind, convert):
+        """|x| in internal units within BOUNDS[kind]: lo <= |x| (when lo > 0) and |x| <= hi (< hi for pennation)."""
         if x is None:
             return
         lo, hi, unit, why = BOUNDS[kind]
@@ -277,12 +278,8 @@ def _number_problems(spec: Spec) -> list:
         except OverflowError:
             v = math.inf
         mag = abs(v)
-        low = lo if not positive else max(lo, 0.0)
-        bad_lo = (mag < low) if lo > 0 else False
-        if kind == "pennation":
-            bad_hi = not mag < hi
-        else:
-            bad_hi = mag > hi
+        bad_lo = lo > 0 and mag < lo
+        bad_hi = not mag < hi if kind == "pennation" else mag > hi
         if bad_lo or bad_hi or not math.isfinite(v):
             u = f" {unit}" if unit else ""
             rng = f"{lo:g}..{hi:g}{u}" if lo > 0 else f"|x| <= {hi:g}{u}" if kind != "pennation" \

@@ -11,9 +11,8 @@ leaning on the small specs; benchmarks/fuzz_specs.py is the long run (>= 2,000 c
 
 from __future__ import annotations
 
-from hypothesis import HealthCheck, given, settings
-
 import _fuzz_specs as F
+from hypothesis import HealthCheck, given, settings
 
 #: the CI run's specs: the small ones mostly (a foreleg compile takes ~0.7 s), one extends chain with mirror:
 CI_BASES = {"specs/tiny/two_link.yaml": 8, "specs/stick_insect/foreleg.yaml": 3, "specs/drosophila/foreleg.yaml": 1,
@@ -40,7 +39,7 @@ def test_the_fuzzer_can_tell_a_bad_case(tmp_path):
     from flycompile import compile_model, load_model
 
     assert F.run_case(b"\x00\x01", folder=tmp_path)[0] == "clean error"
-    data, text = F.base("specs/tiny/two_link.yaml")
+    _data, text = F.base("specs/tiny/two_link.yaml")
     assert F.run_case(text.encode(), folder=tmp_path)[0] == "valid"
     # a Model with a 1e300 spring stretched at the default pose, built behind the validator's back: non-finite
     (tmp_path / "ok.yaml").write_text(text)

@@ -15,9 +15,9 @@ from pathlib import Path
 
 import pytest
 import yaml
+from _data import ROOT
 
 from flycompile.cli import main
-from _data import ROOT
 
 TINY = ROOT / "specs" / "tiny" / "two_link.yaml"
 BASE = yaml.safe_load(TINY.read_text())
@@ -180,7 +180,7 @@ def test_the_unit_check_names_the_likely_fix(tmp_path, capsys):
 
 def test_the_unit_check_can_be_switched_off_by_who_means_it(tmp_path, capsys):
     p = _write(tmp_path, lambda d: d["units"].update(mass="kg", force="mN", check_scale=False))
-    rc, out, err = _validate(capsys, p)
+    rc, _out, err = _validate(capsys, p)
     assert rc == 0, err
 
 
@@ -196,7 +196,7 @@ def test_a_leg_of_a_kilometre_is_a_unit_mistake(tmp_path, capsys):
 def test_bundled_specs_are_valid(capsys):
     for spec in ["specs/tiny/two_link.yaml", "specs/stick_insect/foreleg.yaml", "specs/drosophila/foreleg.yaml",
                  "specs/drosophila/foreleg_fitted_right.yaml", "specs/drosophila/fly.yaml"]:
-        rc, out, err = _validate(capsys, ROOT / spec)
+        rc, _out, err = _validate(capsys, ROOT / spec)
         assert rc == 0, err
 
 
