@@ -74,7 +74,9 @@ def flag(b: bool) -> str:
 
 def _comment(text: str) -> etree._Comment:
     # XML forbids "--" inside a comment and a trailing "-"
-    text = " ".join(str(text).split()).replace("--", "- -")
+    text = " ".join(str(text).split())
+    while "--" in text:  # one pass leaves "- --" of "---"
+        text = text.replace("--", "- -")
     return etree.Comment(f" {text} ")
 
 

@@ -218,6 +218,12 @@ def longest_path(model: M.Model, muscle: M.Muscle) -> tuple[float, dict]:
     return float(L[i]), {d.name: float(X[i, c]) for c, d in enumerate(dofs)}
 
 
+#: the longest fibre a muscle may have at the default pose, in optimal fibre lengths.  Millard et al. (2013)'s
+#: passive force-length curve reaches F_max at 1.7; the bundled muscles are at 1.1 .. 1.6.  Ten times is no
+#: muscle (a path point written 1000x too far away): its passive force makes MuJoCo's step diverge.
+MAX_DEFAULT_FIBRE = 10.0
+
+
 def model_problems(model: M.Model) -> list[tuple[tuple, str]]:
     """(spec path, message) of what the lowered `model` cannot be compiled with (see the module docstring)."""
     out = []
@@ -225,6 +231,16 @@ def model_problems(model: M.Model) -> list[tuple[tuple, str]]:
         longest, at = longest_path(model, m)
         if not np.isfinite(longest):
             continue  # a muscle spanning no DoF: reported by the spec's checks
+        root, joints = _chain(model, m)
+        here = float(path_length_batch(model, m, root, joints,
+                                       {d.name: np.array([d.default]) for j in joints for d in j.dofs})[0])
+        fibre = (here - m.tendon_slack_length) / m.optimal_fiber_length
+        if fibre > MAX_DEFAULT_FIBRE:
+            out.append((("muscles", mi, "path"),
+                        f"muscle '{m.name}' is {here:g} mm long at the default pose: its fibre would be {fibre:.3g} "
+                        f"optimal fibre lengths long (at most {MAX_DEFAULT_FIBRE:g}; Millard's passive force reaches "
+                        "F_max at 1.7); check the path points (a unit or sign mistake?), tendon_slack_length and "
+                        "optimal_fiber_length"))
         if not longest > m.tendon_slack_length:
             pose = ", ".join(f"{k} = {v:.4g}" for k, v in at.items())
             out.append((("muscles", mi, "tendon_slack_length"),

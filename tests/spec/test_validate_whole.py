@@ -134,6 +134,8 @@ REJECTED = {
                                    "muscles[1].path[1].name", "duplicate path point name 'P'"),
     "tendon slack longer than the path": (lambda d: _muscle(d, "tendon_slack_length", 5.0),
                                           "muscles[0].tendon_slack_length", "longest path"),
+    "path point 1000x too far": (lambda d: d["muscles"][0]["path"][1].update(pos=[0.05, 0.0, -150.0]),
+                                 "muscles[0].path", "optimal fibre lengths"),
     "body name with a space": (lambda d: _rename_body(d, "up per"), "bodies[1].name", "not accepted"),
     "empty body name": (lambda d: _rename_body(d, ""), "bodies[1].name", "an empty name"),
     "muscle name with a slash": (lambda d: _muscle(d, "name", "hip/flexor"), "muscles[0].name", "not accepted"),
