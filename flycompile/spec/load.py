@@ -228,13 +228,13 @@ def _pydantic_problems(e: pydantic.ValidationError, data, locs: Locs, prefix: tu
 
 def _validate(data: dict, locs: Locs) -> Spec:
     """Pydantic and semantic validation of composed data; raises SpecError with every problem's position."""
-    from flycompile.spec.validate import semantic_problems
+    from flycompile.spec.validate import scale_problems, semantic_problems
 
     try:
         spec = Spec.model_validate(data)
     except pydantic.ValidationError as e:
         raise SpecError(_pydantic_problems(e, data, locs)) from None
-    problems = [Problem(p, m, locate(locs, p)) for p, m in semantic_problems(spec)]
+    problems = [Problem(p, m, locate(locs, p)) for p, m in semantic_problems(spec) + scale_problems(spec)]
     if problems:
         raise SpecError(problems)
     return spec

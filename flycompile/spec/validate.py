@@ -190,7 +190,6 @@ def semantic_problems(spec: Spec) -> list[tuple[tuple, str]]:
                 out.append((("mirror", "rename", ri), "the text to replace must not be empty"))
     out += _name_problems(spec)
     out += _number_problems(spec)
-    out += _scale_problems(spec)
     return out
 
 
@@ -394,7 +393,12 @@ def _unit_fix(value_internal: float, table: dict, declared: str, target: tuple[f
     return f"; if the numbers are in {fits[0][1]}, declare it" if fits else ""
 
 
-def _scale_problems(spec: Spec) -> list:
+def scale_problems(spec: Spec) -> list:
+    """Insect-scale checks of the declared units (:data:`SCALE`), unless ``units.check_scale: false``.
+
+    Separate from :func:`semantic_problems` because an importer may take a file's declared units as they are
+    (and warn); loading a spec (:func:`flycompile.spec.load.load_spec`) runs both.
+    """
     u = spec.units
     if not u.check_scale:
         return []
@@ -437,7 +441,8 @@ def _scale_problems(spec: Spec) -> list:
         lo, hi = SCALE["length"]
         if not lo <= mm <= hi:
             fix = _unit_fix(mm, LENGTH_TO_MM, u.length, (0.1, 100.0))
-            out.append((where, f"the longest length in the spec is {biggest:g} {u.length} = {mm / 1e3:g} m: not an "
+            shown = f"{biggest:g} {u.length}" + (f" = {mm / 1e3:g} m" if u.length != "m" else "")
+            out.append((where, f"the longest length in the spec is {shown}: not an "
                         f"insect leg ({lo:g} .. {hi:g} mm); almost certainly a unit mistake{fix}{off}"))
     turns = []
     for ji, j in enumerate(spec.joints):
