@@ -167,6 +167,9 @@ def velocity_shape(fraction: float = VELOCITY_FRACTION) -> tuple[float, float]:
     return _zoom(objective, (0.2, 1.01), (2.0, 2.5), (37, 30), 3, (9, 9))
 
 
+_MIN_SCALE = 1e-9  # the force scale or fpmax written when the fit gives none (MuJoCo wants them positive)
+
+
 def _default_fpmax(lmax):
     """fpmax that makes MuJoCo's passive force 1 at l~ = 1.7, as Millard's default curve."""
     return 1.0 / fp_curve(_MILLARD_FP_ONE, lmax)
@@ -235,12 +238,17 @@ def fit_native_muscle(muscle, *, lengthrange, range_, damping: float,
     Q = fp_curve(l, lmax)[:, None]
     err_p = psi * Q - tP
     err_1 = phi * G - tA + err_p
+    # MuJoCo requires a positive force scale and fpmax: a muscle whose passive (or active) force is nil over its
+    # whole length range (a path point near the joint axis; found by benchmarks/fuzz_specs.py) fits psi = 0
+    # (phi <= 0): write the smallest positive scale instead, which changes no force that matters
+    phi_w = phi if phi > 0 else _MIN_SCALE
+    fpmax = psi / phi_w if psi > 0 else _MIN_SCALE
     return {
-        "force": phi * f_max,
+        "force": phi_w * f_max,
         "lmin": lmin,
         "lmax": lmax,
         "vmax": vmax_mj,
-        "fpmax": psi / phi,
+        "fpmax": fpmax,
         "fvmax": fvmax,
         "fit_rms_pct": 100.0 * math.sqrt(max(J, 0.0)),
         "fit_max_pct": 100.0 * float(max(np.max(np.abs(err_p)), np.max(np.abs(err_1)))),

@@ -347,6 +347,11 @@ def _number_problems(spec: Spec) -> list:
     return out
 
 
+#: the smallest principal moment of inertia, g*mm^2: 10x MuJoCo's mjMINVAL (a fuzzed 1e-15 was refused:
+#: "inertia must have positive eigenvalues"); the bundled bodies' smallest is 4e-11
+MIN_PRINCIPAL_INERTIA = 1e-14
+
+
 def _inertia_problems(path, body, cv) -> list:
     """Positive principal moments obeying the triangle inequality: MuJoCo and OpenSim (SimTK) refuse others."""
     try:
@@ -357,9 +362,11 @@ def _inertia_problems(path, body, cv) -> list:
     if not np.all(np.isfinite(I)) or np.max(np.abs(I)) > BOUNDS["inertia"][1]:
         return []  # reported by the bounds
     ev = np.linalg.eigvalsh(I)
-    if not ev[0] > 0.0:
-        return [(path, f"inertia of body '{body.name}' is not positive definite (principal moments "
-                 f"{ev.tolist()} g*mm^2): MuJoCo and OpenSim need positive principal moments")]
+    if not ev[0] >= MIN_PRINCIPAL_INERTIA:
+        what = "is not positive definite" if not ev[0] > 0 else "has a principal moment too small for MuJoCo"
+        return [(path, f"inertia of body '{body.name}' {what} (principal moments {ev.tolist()} g*mm^2): MuJoCo "
+                 f"needs every principal moment above its mjMINVAL 1e-15 (here >= {MIN_PRINCIPAL_INERTIA:g}), "
+                 "OpenSim positive ones")]
     a, b, c = ev
     if a + b < c:  # the same test as the MJCF writer, on the same (internal-unit) numbers
         return [(path, f"principal moments of inertia of body '{body.name}' {ev.tolist()} g*mm^2 violate the "
