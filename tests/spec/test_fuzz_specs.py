@@ -52,3 +52,21 @@ def test_the_fuzzer_can_tell_a_bad_case(tmp_path):
         for j in bad.joints))
     outcome, _ = F._mujoco_check(compile_model(bad, "mjcf"))
     assert outcome == "non-finite"
+
+
+def _mutated(tmp_path, edit):
+    data, _ = F.base("specs/tiny/two_link.yaml")
+    edit(data)
+    return F.run_case(F.dump(data).encode(), folder=tmp_path)
+
+
+def test_cases_the_long_run_found(tmp_path):
+    """Regressions from benchmarks/fuzz_specs.py: each was accepted and then refused by MuJoCo or not finite."""
+    # a path point near the knee axis: the native fit gave fpmax 0, which MuJoCo refuses
+    assert _mutated(tmp_path, lambda d: d["muscles"][2]["path"][0]["pos"].__setitem__(0, -0.003)) == ("valid", "")
+    # a principal moment of 1e-15 g*mm^2: MuJoCo's "inertia must have positive eigenvalues"
+    assert _mutated(tmp_path, lambda d: d["bodies"][3]["inertia"].__setitem__(2, 1e-15))[0] == "clean error"
+    # a path point 1000x too far: a fibre of 1000 optimal lengths, MuJoCo's step diverged
+    assert _mutated(tmp_path, lambda d: d["muscles"][0]["path"][1]["pos"].__setitem__(2, -150.0))[0] == "clean error"
+    # '---' in a text: the .osim comment writer left a '--'
+    assert _mutated(tmp_path, lambda d: d.update(description="a --- b -"))[0] == "valid"
