@@ -52,9 +52,11 @@ class LoadedSpec:
 
 def _absolutise_meshes(data: dict, base: Path) -> None:
     """Mesh paths are relative to the file that wrote them; make them absolute before merging files."""
-    for body in data.get("bodies") or []:
-        if isinstance(body, dict):
-            for mesh in body.get("meshes") or []:
+    bodies = data.get("bodies")
+    for body in bodies if isinstance(bodies, list) else []:  # another type: pydantic reports it
+        meshes = body.get("meshes") if isinstance(body, dict) else None
+        if isinstance(meshes, list):
+            for mesh in meshes:
                 if isinstance(mesh, dict) and isinstance(mesh.get("file"), str):
                     p = Path(mesh["file"])
                     if not p.is_absolute():
@@ -87,14 +89,18 @@ def _merge(parent: dict, plocs: Locs, child: dict, clocs: Locs) -> tuple[dict, L
         if key in NAMED_LISTS and isinstance(parent.get(key), list) and isinstance(child.get(key), list):
             merged: list = []
             index: dict = {}
-            for i, item in enumerate(parent[key]):
+            def name_of(item):  # a name that is not a string (a mapping, a list) merges with nothing
                 nm = item.get("name") if isinstance(item, dict) else None
+                return nm if isinstance(nm, str) else None
+
+            for i, item in enumerate(parent[key]):
+                nm = name_of(item)
                 if nm is not None:
                     index[nm] = len(merged)
                 _shift_locs(plocs, (key, i), (key, len(merged)), locs)
                 merged.append(item)
             for i, item in enumerate(child[key]):
-                nm = item.get("name") if isinstance(item, dict) else None
+                nm = name_of(item)
                 if nm is not None and nm in index:
                     j = index[nm]
                     merged[j] = _deep_merge(merged[j], item)

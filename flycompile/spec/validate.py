@@ -58,6 +58,8 @@ BOUNDS = {
     # maximum_pennation_angle (acos(0.1), 84.26 deg); the fibre height l_opt*sin(alpha) diverges at pi/2
     "pennation": (0.0, math.acos(0.1), "rad", "OpenSim's maximum pennation angle acos(0.1)"),
 }
+#: heaviest over lightest body: the bundled legs are below 6e3 (the fly's thorax over a tarsus segment)
+MAX_MASS_RATIO = 1e6
 GROUND = "ground"
 #: MuJoCo calls its root body "world": a body of that name would clash
 RESERVED_BODIES = ("ground", "world")
@@ -301,6 +303,12 @@ def _number_problems(spec: Spec) -> list:
             vec(("bodies", i, "frame", "rotation_xyz"), b.frame.rotation_xyz, "angle", cv.angle)
         for k, mesh in enumerate(b.meshes):
             vec(("bodies", i, "meshes", k, "scale"), mesh.scale, "scale", float)
+    masses = [float(cv.mass(value_of(b.mass))) for b in spec.bodies]
+    if masses and min(masses) > 0 and max(masses) / min(masses) > MAX_MASS_RATIO:
+        i, k = masses.index(max(masses)), masses.index(min(masses))
+        out.append((("bodies", i, "mass"), f"body '{spec.bodies[i].name}' is {max(masses) / min(masses):.3g} times as "
+                    f"heavy as body '{spec.bodies[k].name}' (at most {MAX_MASS_RATIO:g}): MuJoCo's step diverges with "
+                    "such a mass ratio (a fuzzed 100 g tarsus on a 1 mg leg); check the masses and their unit"))
     for ji, j in enumerate(spec.joints):
         for side in ("parent_frame", "child_frame"):
             f = getattr(j, side)

@@ -70,3 +70,7 @@ def test_cases_the_long_run_found(tmp_path):
     assert _mutated(tmp_path, lambda d: d["muscles"][0]["path"][1]["pos"].__setitem__(2, -150.0))[0] == "clean error"
     # '---' in a text: the .osim comment writer left a '--'
     assert _mutated(tmp_path, lambda d: d.update(description="a --- b -"))[0] == "valid"
+    # `bodies: 7`, a mapping as a muscle name in a spec that extends another: internal errors while composing
+    assert _mutated(tmp_path, lambda d: d.update(bodies=7))[0] == "clean error"
+    # a 100 g segment on a 1 mg leg (mass ratio 1e9): MuJoCo's step diverged
+    assert _mutated(tmp_path, lambda d: d["bodies"][3].update(mass=100.0))[0] == "clean error"
