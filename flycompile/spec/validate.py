@@ -297,7 +297,7 @@ def _number_problems(spec: Spec) -> list:
         bound(("bodies", i, "mass"), value_of(b.mass), "mass", cv.mass)
         vec(("bodies", i, "com"), b.com, "position", cv.length)
         vec(("bodies", i, "inertia"), b.inertia, "inertia", cv.inertia)
-        out += _inertia_problems(("bodies", i, "inertia"), b, cv)
+        out += _inertia_problems(("bodies", i, "inertia"), b, cv, check_scale=spec.units.check_scale)
         if b.frame is not None:
             vec(("bodies", i, "frame", "translation"), b.frame.translation, "position", cv.length)
             vec(("bodies", i, "frame", "rotation_xyz"), b.frame.rotation_xyz, "angle", cv.angle)
@@ -360,7 +360,7 @@ def _number_problems(spec: Spec) -> list:
 MIN_PRINCIPAL_INERTIA = 1e-14
 
 
-def _inertia_problems(path, body, cv) -> list:
+def _inertia_problems(path, body, cv, *, check_scale: bool = True) -> list:
     """Positive principal moments obeying the triangle inequality: MuJoCo and OpenSim (SimTK) refuse others."""
     try:
         Ixx, Iyy, Izz, Ixy, Ixz, Iyz = (float(cv.inertia(x)) for x in body.inertia)
@@ -370,7 +370,10 @@ def _inertia_problems(path, body, cv) -> list:
     if not np.all(np.isfinite(I)) or np.max(np.abs(I)) > BOUNDS["inertia"][1]:
         return []  # reported by the bounds
     ev = np.linalg.eigvalsh(I)
-    if not ev[0] >= MIN_PRINCIPAL_INERTIA:
+    # the absolute floor is MuJoCo's: a model declared outside insect scale (check_scale: false, e.g. a leg of
+    # 1 um) is held to positive moments only
+    floor = MIN_PRINCIPAL_INERTIA if check_scale else 0.0
+    if not (ev[0] >= floor and ev[0] > 0):
         what = "is not positive definite" if not ev[0] > 0 else "has a principal moment too small for MuJoCo"
         return [(path, f"inertia of body '{body.name}' {what} (principal moments {ev.tolist()} g*mm^2): MuJoCo "
                  f"needs every principal moment above its mjMINVAL 1e-15 (here >= {MIN_PRINCIPAL_INERTIA:g}), "
