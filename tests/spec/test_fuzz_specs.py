@@ -5,7 +5,7 @@ NaN/±inf/negative/huge/subnormal numbers, renamed bodies, duplicates, broken YA
 other encodings, binary junk, aliases).  For each: validate; if accepted, compile both targets in memory and
 load the MJCF in MuJoCo (mj_forward and 200 steps from the default pose, finite).  No case may give an
 internal error (anything but a FlycompileError), an accepted spec that fails to compile, one MuJoCo refuses
-or one with a non-finite state.  Derandomized (the same cases every run) and sized to ~40 s of one core,
+or one with a non-finite state.  Derandomized (the same cases every run) and sized to ~30 s of one core (200 cases),
 leaning on the small specs; benchmarks/fuzz_specs.py is the long run (>= 2,000 cases, also OpenSim).
 """
 
@@ -17,7 +17,7 @@ from hypothesis import HealthCheck, given, settings
 #: the CI run's specs: the small ones mostly (a foreleg compile takes ~0.7 s), one extends chain with mirror:
 CI_BASES = {"specs/tiny/two_link.yaml": 8, "specs/stick_insect/foreleg.yaml": 3, "specs/drosophila/foreleg.yaml": 1,
             "specs/drosophila/foreleg_fitted_right.yaml": 1}
-CI_CASES = 150
+CI_CASES = 200
 
 
 @settings(max_examples=CI_CASES, deadline=None, database=None, derandomize=True,
