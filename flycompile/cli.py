@@ -12,7 +12,8 @@
     flycompile report RESULTS_DIR [-o report.html]              one self-contained HTML page of a results folder
     flycompile template insect-leg PARAMS.yaml -o SPEC.yaml [--set key=value ...]   generate a spec from a template
 
-Exit codes: 0 success, 1 invalid input (spec, data, model), 2 usage error, 3 internal error.
+Exit codes: 0 success, 1 invalid input (spec, data, model), 2 usage error, 3 internal error, 4 a run finished and
+wrote its results but a hard check of its answer failed (see `checks` in its summary.json).
 Errors are printed as one readable block, never as a traceback (set FLYCOMPILE_DEBUG=1 to see one).
 """
 
@@ -203,7 +204,10 @@ def cmd_run(args) -> int:
         config["video"] = True
     result = exp.run(model, config=config, seed=args.seed, outdir=outdir)
     print(getattr(result, "summary_text", None) or f"{args.experiment}: results in {outdir}")
-    return 0
+    from flycompile.experiments.base import EXIT_CHECK_FAILED
+
+    # the results are written either way; a failed hard check says the answer is not usable
+    return EXIT_CHECK_FAILED if getattr(result, "failed_hard", None) else 0
 
 
 def cmd_template(args) -> int:

@@ -19,7 +19,7 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 import pydantic
@@ -36,6 +36,27 @@ class ExperimentConfig(BaseModel):
 BASE_SETTINGS = ("report",)  # settings every experiment takes (handled by Experiment.run)
 
 
+#: exit status of ``flycompile run`` when the run finished and wrote its results, but a hard check failed
+EXIT_CHECK_FAILED = 4
+
+
+@dataclass(frozen=True)
+class Check:
+    """One verdict on a run's answer: ``passed`` is whether ``figure`` meets ``threshold``; a failed ``hard`` check
+    means the answer is not usable (``flycompile run`` exits with :data:`EXIT_CHECK_FAILED`)."""
+
+    name: str
+    passed: bool
+    figure: Any
+    threshold: Any
+    text: str  # what the figure says, in words (shown when the check fails)
+    hard: bool = False
+
+    def as_dict(self) -> dict:
+        return {"name": self.name, "passed": bool(self.passed), "hard": bool(self.hard), "figure": self.figure,
+                "threshold": self.threshold, "text": self.text}
+
+
 @dataclass
 class Result:
     name: str
@@ -43,10 +64,22 @@ class Result:
     summary: dict
     seconds: float
     files: list[Path] = field(default_factory=list)
+    checks: list[Check] = field(default_factory=list)
+
+    @property
+    def failed_hard(self) -> list[Check]:
+        return [c for c in self.checks if c.hard and not c.passed]
 
     @property
     def summary_text(self) -> str:
-        return f"{self.name}: done in {self.seconds:.2f} s; results in {self.outdir}"
+        failed = [c for c in self.checks if not c.passed]
+        if not failed:
+            return f"{self.name}: done in {self.seconds:.2f} s; results in {self.outdir}" + (
+                f" ({len(self.checks)} checks passed)" if self.checks else "")
+        head = (f"{self.name}: finished in {self.seconds:.2f} s, but the answer is not usable" if self.failed_hard
+                else f"{self.name}: done in {self.seconds:.2f} s, with warnings") + f"; results in {self.outdir}"
+        lines = [head] + [f"  {'FAILED' if c.hard else 'warning'}: {c.name}: {c.text}" for c in failed]
+        return "\n".join(lines)
 
 
 class Experiment:
@@ -118,6 +151,7 @@ class Experiment:
         t0 = time.perf_counter()
         summary = self._run(model, cfg, rng, outdir)
         dt = time.perf_counter() - t0
+        checks = list(self._checks(summary, cfg))
         from flycompile import __version__
 
         record = {
@@ -129,6 +163,7 @@ class Experiment:
             "seconds": round(dt, 6),
             "flycompile": __version__,
             "python": platform.python_version(),
+            "checks": [c.as_dict() for c in checks],
             "results": summary,
         }
         atomic_write_text(outdir / "summary.json", json.dumps(record, indent=2, sort_keys=False) + "\n")
@@ -140,7 +175,11 @@ class Experiment:
             except (FlycompileError, OSError) as e:  # the results are written; a missing page must not lose them
                 print(f"warning: {self.name}: report.html not written: {e}", file=sys.stderr)
         files = sorted(p for p in outdir.rglob("*") if p.is_file())
-        return Result(name=self.name, outdir=outdir, summary=summary, seconds=dt, files=files)
+        return Result(name=self.name, outdir=outdir, summary=summary, seconds=dt, files=files, checks=checks)
 
     def _run(self, model, config, rng: np.random.Generator, outdir: Path) -> dict:  # pragma: no cover
         raise NotImplementedError
+
+    def _checks(self, summary: dict, config) -> list[Check]:
+        """Verdicts on the answer `_run` returned (none by default); written to ``summary.json`` as ``checks``."""
+        return []

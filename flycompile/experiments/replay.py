@@ -51,7 +51,7 @@ import numpy as np
 from pydantic import Field, field_validator
 
 from flycompile.errors import FlycompileError
-from flycompile.experiments.base import Experiment, ExperimentConfig
+from flycompile.experiments.base import Check, Experiment, ExperimentConfig
 from flycompile.results import replay_files
 from flycompile.results.figures import pyplot, save_png
 from flycompile.results.tables import write_columns
@@ -312,6 +312,38 @@ class Replay(Experiment):
         if config.video:
             summary["video"] = replay_video(model, out, outdir / "replay.mp4", config.video)
         return summary
+
+    def _checks(self, summary: dict, config: ReplayConfig) -> list[Check]:
+        """Verdicts on the replay: hard (the answer is not usable) when forward dynamics went unstable, when static
+        optimisation was infeasible on every frame, or when no tracking metric could be computed; warnings for
+        infeasible frames, frames outside the joint ranges and DoFs that move > 5° but track with R² < 0.9."""
+        so, n = summary["static_optimization"], summary["motion"]["frames"]
+        out = summary["inverse_dynamics"]["frames_out_of_joint_range"]
+        checks = [
+            Check("static optimisation feasible on some frame", so["infeasible_frames"] < n,
+                  so["infeasible_frames"], f"< {n}", f"infeasible on {so['infeasible_frames']} of {n} frames: the "
+                  "muscles cannot produce the inverse-dynamics torques (wrong units, wrong leg, or too weak muscles; "
+                  "--set reserves=1.0 shows what is missing)", hard=True),
+            Check("static optimisation feasible on most frames", so["infeasible_frames"] <= n // 2,
+                  so["infeasible_frames"], f"<= {n // 2}", f"infeasible on {so['infeasible_frames']} of {n} frames"),
+            Check("reference within the joint ranges", out == 0, out, 0,
+                  f"{out} of {n} frames have a DoF outside its joint range"),
+        ]
+        fd = summary.get("forward_dynamics")
+        if fd is not None:
+            inst = fd["instability"]
+            checks.append(Check("forward dynamics stable", inst is None, None if inst is None else inst.get("time_s"),
+                                None, "unstable" if inst is None else
+                                f"unstable at t = {inst.get('time_s')} s, {inst.get('dof')}: {inst.get('reason')}",
+                                hard=True))
+            r2 = {d: v["r2"] for d, v in fd["tracking"].items() if v.get("r2") is not None and math.isfinite(v["r2"])}
+            checks.append(Check("tracking metric computable", bool(r2) and fd["scored_frames"] > 0, len(r2), "> 0",
+                                f"no DoF has a computable R² ({fd['scored_frames']} scored frames)", hard=True))
+            moving = {d: r2[d] for d, v in fd["tracking"].items() if d in r2 and (v.get("range_deg") or 0.0) > 5.0}
+            weak = {d: round(x, 3) for d, x in moving.items() if x < 0.9}
+            checks.append(Check("moving DoFs tracked (R² >= 0.9)", not weak, weak or None, 0.9,
+                                "R² below 0.9 on " + ", ".join(f"{d} ({x})" for d, x in weak.items())))
+        return checks
 
 
 def replay_video(model, out: ReplayOutput, path: Path, setting) -> dict:

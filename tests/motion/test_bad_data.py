@@ -380,7 +380,7 @@ def test_replay_takes_the_loader_options_as_a_setting_and_refuses_a_one_frame_wi
         rows.append(",".join(repr(float(x)) for x in (t, *q)))
     csv.write_text("\n".join(rows) + "\n")
     run = [sys.executable, "-m", "flycompile.cli", "run", "replay", "--set", f"motion={csv}", "--set", "plots=false",
-           "--set", "forward=false", "--set", "progress=false"]
+           "--set", "forward=false", "--set", "progress=false", "--set", "reserves=1.0"]
     bad = subprocess.run(run + ["-o", str(tmp_path / "a")], capture_output=True, text=True, cwd=ROOT)
     assert bad.returncode == 1 and "angle_unit" in bad.stderr, bad.stderr[-2000:]
     good = subprocess.run(run + ["--set", json.dumps({"angle_unit": "deg"}).join(["motion_options=", ""]),

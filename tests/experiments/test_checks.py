@@ -1,0 +1,95 @@
+"""A run ends with a verdict: `checks` in summary.json, the failed ones on the console, exit 4 on a failed hard
+check (issue 15, item 3; replay so far)."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from flycompile import plugins
+from flycompile.cli import main
+from flycompile.experiments.base import EXIT_CHECK_FAILED, Check, Experiment, ExperimentConfig
+from flycompile.experiments.replay import Replay, ReplayConfig
+
+from _data import ROOT
+
+WALK = ROOT / "data" / "motions" / "walking.npz"
+
+
+def _summary(*, infeasible=0, frames=100, out=0, instability=None, r2=0.95, range_deg=20.0, scored=100):
+    return {"motion": {"frames": frames}, "inverse_dynamics": {"frames_out_of_joint_range": out},
+            "static_optimization": {"infeasible_frames": infeasible},
+            "forward_dynamics": {"instability": instability, "scored_frames": scored,
+                                 "tracking": {"a": {"r2": r2, "range_deg": range_deg},
+                                              "still": {"r2": -500.0, "range_deg": 1.8}}}}
+
+
+def _verdict(summary):
+    checks = Replay()._checks(summary, ReplayConfig(motion=str(WALK)))
+    return {c.name: (c.passed, c.hard) for c in checks}
+
+
+def test_replay_checks_pass_on_a_good_answer_and_ignore_dofs_that_do_not_move():
+    v = _verdict(_summary())
+    assert all(passed for passed, _ in v.values()), v
+
+
+@pytest.mark.parametrize("kw, name", [
+    ({"infeasible": 100}, "static optimisation feasible on some frame"),
+    ({"instability": {"time_s": 0.01, "dof": "a", "reason": "runaway speed"}}, "forward dynamics stable"),
+    ({"r2": float("nan"), "scored": 0}, "tracking metric computable"),
+])
+def test_replay_hard_checks_fail_on_an_unusable_answer(kw, name):
+    passed, hard = _verdict(_summary(**kw))[name]
+    assert hard and not passed
+
+
+@pytest.mark.parametrize("kw, name", [
+    ({"infeasible": 60}, "static optimisation feasible on most frames"),
+    ({"out": 3}, "reference within the joint ranges"),
+    ({"r2": 0.5}, "moving DoFs tracked (R² >= 0.9)"),
+])
+def test_replay_warnings(kw, name):
+    passed, hard = _verdict(_summary(**kw))[name]
+    assert not hard and not passed
+
+
+class _Cfg(ExperimentConfig):
+    hard_fail: bool = False
+
+
+class _Stub(Experiment):
+    name = "stub"
+    Config = _Cfg
+    needs = ()
+
+    def _run(self, model, config, rng, outdir):
+        return {"figure": 1.0}
+
+    def _checks(self, summary, config):
+        return [Check("figure is two", not config.hard_fail, summary["figure"], 2.0, "the figure is 1, not 2",
+                      hard=True)]
+
+
+@pytest.mark.parametrize("hard_fail, code", [(False, 0), (True, EXIT_CHECK_FAILED)])
+def test_the_cli_prints_the_verdict_and_exits_4_on_a_failed_hard_check(tmp_path, monkeypatch, capsys, hard_fail, code):
+    monkeypatch.setattr(plugins, "experiment", lambda name: _Stub())
+    out = tmp_path / "run"
+    args = ["run", "stub", str(ROOT / "specs" / "tiny" / "two_link.yaml"), "-o", str(out), "--set", "report=false"]
+    assert main(args + ["--set", f"hard_fail={str(hard_fail).lower()}"]) == code
+    printed = capsys.readouterr().out
+    checks = json.loads((out / "summary.json").read_text())["checks"]
+    assert checks == [{"name": "figure is two", "passed": not hard_fail, "hard": True, "figure": 1.0,
+                       "threshold": 2.0, "text": "the figure is 1, not 2"}]
+    assert ("FAILED: figure is two: the figure is 1, not 2" in printed) == hard_fail
+
+
+def test_a_real_replay_writes_its_checks(tmp_path):
+    args = ["run", "replay", "--set", f"motion={WALK}", "--set", "frames=[0, 40]", "--set", "reserves=1.0",
+            "--set", "plots=false", "--set", "progress=false", "--set", "report=false", "-o", str(tmp_path / "r")]
+    code = main(args)
+    checks = {c["name"]: c for c in json.loads((tmp_path / "r" / "summary.json").read_text())["checks"]}
+    assert checks["forward dynamics stable"]["hard"] and "static optimisation feasible on some frame" in checks
+    assert code == (EXIT_CHECK_FAILED if any(c["hard"] and not c["passed"] for c in checks.values()) else 0)
+    assert checks["static optimisation feasible on some frame"]["passed"]  # reserves make every frame feasible
