@@ -79,7 +79,7 @@ import numpy as np
 from pydantic import Field
 
 from flycompile.errors import FlycompileError
-from flycompile.experiments.base import Experiment, ExperimentConfig
+from flycompile.experiments.base import Check, Experiment, ExperimentConfig
 from flycompile.ik import solve as _solve
 from flycompile.ik.align import Alignment, make_alignment, segment_lengths_model  # noqa: F401  (public names)
 from flycompile.ik.engines import MujocoLandmarks, NumpyLandmarks, landmark_engine  # noqa: F401
@@ -117,6 +117,27 @@ class InverseKinematics(Experiment):
         if config.video:
             summary["video"] = ik_video(model, res, outdir / "ik.mp4", config.video)
         return summary
+
+    def _checks(self, summary: dict, config) -> list[Check]:
+        """Verdicts on the solve: hard when no frame was solved or no residual is finite, or when nearly every
+        frame sits at a joint limit (the wrong leg's keypoints, or a recording in the wrong frame); warnings when
+        many frames hit a limit or a landmark's 95th-percentile residual exceeds 0.05 mm."""
+        n = summary["frames_solved"]
+        hits = summary["frames_with_a_limit_hit"]
+        finite = {k: v["p95"] for k, v in summary["residual_mm"].items() if v["p95"] is not None}
+        share = hits / n if n else 1.0
+        poor = {k: round(v, 4) for k, v in finite.items() if k in summary["landmarks_fitted"] and v > 0.05}
+        return [
+            Check("frames solved with finite residuals", n > 0 and bool(finite), n, "> 0",
+                  f"{n} frames solved, {len(finite)} landmarks with a finite residual", hard=True),
+            Check("frames off the joint limits", share <= 0.9, round(share, 4), "<= 0.9",
+                  f"{hits} of {n} solved frames have a DoF at a joint limit: the keypoints may be another leg's "
+                  "(--set leg=...), or in another frame (--set frame=..., rotation=...)", hard=True),
+            Check("few frames at a joint limit", share <= 0.1, round(share, 4), "<= 0.1",
+                  f"{hits} of {n} solved frames have a DoF at a joint limit"),
+            Check("landmark residuals (p95) <= 0.05 mm", not poor, poor or None, 0.05,
+                  "95th-percentile residual above 0.05 mm on " + ", ".join(f"{k} ({v} mm)" for k, v in poor.items())),
+        ]
 
 
 def solve_ik(model, config: IKConfig | dict, *, rng=None, kin=None) -> IKResult:

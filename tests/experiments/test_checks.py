@@ -93,3 +93,25 @@ def test_a_real_replay_writes_its_checks(tmp_path):
     assert checks["forward dynamics stable"]["hard"] and "static optimisation feasible on some frame" in checks
     assert code == (EXIT_CHECK_FAILED if any(c["hard"] and not c["passed"] for c in checks.values()) else 0)
     assert checks["static optimisation feasible on some frame"]["passed"]  # reserves make every frame feasible
+
+
+def _ik_summary(*, solved=100, hits=0, p95=0.01):
+    return {"frames_solved": solved, "frames_with_a_limit_hit": hits, "landmarks_fitted": ["Tib", "Claw"],
+            "residual_mm": {"Tib": {"p95": p95}, "Claw": {"p95": 0.01}}}
+
+
+def _ik_verdict(summary):
+    from flycompile.experiments.ik import InverseKinematics
+
+    return {c.name: (c.passed, c.hard) for c in InverseKinematics()._checks(summary, None)}
+
+
+def test_ik_checks():
+    assert all(p for p, _ in _ik_verdict(_ik_summary()).values())
+    wrong_leg = _ik_verdict(_ik_summary(hits=99))  # 5,984 of 6,000 frames at a limit: the other leg's keypoints
+    assert wrong_leg["frames off the joint limits"] == (False, True)
+    assert _ik_verdict(_ik_summary(hits=20))["few frames at a joint limit"] == (False, False)
+    assert _ik_verdict(_ik_summary(p95=0.2))["landmark residuals (p95) <= 0.05 mm"] == (False, False)
+    nothing = _ik_summary(solved=0)
+    nothing["residual_mm"] = {"Tib": {"p95": None}, "Claw": {"p95": None}}
+    assert _ik_verdict(nothing)["frames solved with finite residuals"] == (False, True)
