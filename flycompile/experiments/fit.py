@@ -52,7 +52,7 @@ import numpy as np
 from pydantic import Field
 
 from flycompile.errors import FlycompileError
-from flycompile.experiments.base import Experiment, ExperimentConfig
+from flycompile.experiments.base import Check, Experiment, ExperimentConfig
 from flycompile.fit.run import contralateral, fit_joint, fit_setup
 from flycompile.fit.settings import FitSettings
 from flycompile.io import atomic_write_text
@@ -144,6 +144,18 @@ class Fit(Experiment):
         if config.replay_fitted:
             summary["replay"] = _replays(model, fitted, config, outdir)
         return summary
+
+    def _checks(self, summary: dict, config) -> list[Check]:
+        """Verdicts on the fit: hard when every evaluation of a joint failed (its compromise is meaningless);
+        a warning when more than 10 % of a joint's evaluations failed (unstable candidates: see failures.csv)."""
+        checks = []
+        for g, j in summary["fit"]["joints"].items():
+            n, bad = j["evaluations"], j["failed_evaluations"]
+            checks.append(Check(f"{g}: some evaluations succeeded", bad < n, bad, f"< {n}",
+                                f"all {n} evaluations of {g} failed (failures.csv says why)", hard=True))
+            checks.append(Check(f"{g}: failed evaluations <= 10 %", bad <= 0.1 * n, bad, round(0.1 * n, 1),
+                                f"{bad} of {n} evaluations of {g} failed (failures.csv)"))
+        return checks
 
 
 # ----------------------------------------------------------------------------- files

@@ -115,3 +115,15 @@ def test_ik_checks():
     nothing = _ik_summary(solved=0)
     nothing["residual_mm"] = {"Tib": {"p95": None}, "Claw": {"p95": None}}
     assert _ik_verdict(nothing)["frames solved with finite residuals"] == (False, True)
+
+
+def test_fit_checks():
+    from flycompile.experiments.fit import Fit
+
+    def verdict(n, bad):
+        s = {"fit": {"joints": {"FTi": {"evaluations": n, "failed_evaluations": bad}}}}
+        return {c.name: (c.passed, c.hard) for c in Fit()._checks(s, None)}
+
+    assert all(p for p, _ in verdict(100, 3).values())
+    assert verdict(100, 30)["FTi: failed evaluations <= 10 %"] == (False, False)
+    assert verdict(100, 100)["FTi: some evaluations succeeded"] == (False, True)
