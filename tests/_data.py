@@ -1,4 +1,4 @@
-"""Paths of the real data the tests use: the project's own copies (users and CI have no ../shared)."""
+"""Paths of the real data the tests use: the project's own copies (users and CI have none of the development data folders)."""
 
 import importlib
 import sys

@@ -2,7 +2,7 @@
 
 Why: MuJoCo's simulation-based ``lengthrange`` computation (``mj_setLengthRange``,
 ``<compiler><lengthrange/>``) hangs (NaN, endless resets) or does not converge for a
-fly leg in mm-g-s units (../shared/ARCHITECTURE.md, "Measured pitfalls"), so the MJCF
+fly leg in mm-g-s units (measured with mujoco 4.0.1), so the MJCF
 backend writes an explicit ``lengthrange`` per muscle and switches MuJoCo's own
 computation off.
 

@@ -15,7 +15,7 @@ tension is ``F_max cos(alpha) (a f_L(l~) f_V(v~) + f_PE(l~) + beta v~)`` (quinti
 
 The fit, per muscle, over its operating domain: MTU lengths L in the written ``lengthrange`` (41
 points), lengthening speeds v with |v| <= ``VELOCITY_FRACTION``·l_opt·v_max (21 points; the walking
-clip of ../shared/data reaches 0.1–1.0 of that, most muscles < 0.5), activations a uniform in [0, 1]
+clip, data/motions/walking.npz, reaches 0.1–1.0 of that, most muscles < 0.5), activations a uniform in [0, 1]
 (integrated exactly: the force is affine in a).  The least-squares objective is
 ``J = mean over (L, v) of E_a[(a·A + P)^2] = mean(A^2/3 + A·P + P^2)`` with A, P the active and
 passive force errors in units of F_max.

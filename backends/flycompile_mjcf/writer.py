@@ -5,7 +5,7 @@ Owns every decision about how a flycompile Model appears in MuJoCo:
 * Units: the Model's mm, g, s, rad (forces uN, torques uN*mm) are written unchanged,
   recorded in a comment and in ``<custom><text name="flycompile.units">``.  MuJoCo in SI
   metres rejects a fly leg ("inertia must have positive eigenvalues"); in mm it runs
-  (../shared/ARCHITECTURE.md, "Measured pitfalls").
+  (measured with mujoco 4.0.1).
 * Kinematics: a Joint is ``child = parent · PF · R(a1,q1)·R(a2,q2)·R(a3,q3) · CF⁻¹``
   (OpenSim CustomJoint, successive body-fixed rotations).  MuJoCo places a body at
   ``parent · (pos, quat)`` and then applies its hinges in order, each a body-fixed

@@ -7,7 +7,7 @@ the property tests use:
   MJCF (one spatial tendon per muscle, named as the muscle; one hinge per DoF, named as the
   DoF, qpos = Model coordinate: the ``mjcf`` backend's documented conventions).  MuJoCo's
   ``ten_J`` is ∂L/∂q (MuJoCo ``mj_tendon``), the *negative* of OpenSim's moment arm
-  (../shared/ARCHITECTURE.md, "Measured pitfalls"), so the sign is flipped here, once.
+  (checked against OpenSim 4.6 in tests/sim/test_momentarm_properties.py), so the sign is flipped here, once.
   In mujoco 4 ``ten_J`` is stored sparse (values in ``MjData.ten_J``, structure in
   ``MjModel.ten_J_rownnz/rowadr/colind``); it is expanded with ``mju_sparse2dense``.
   Older mujoco builds with a dense ``ten_J`` are read as they are.

@@ -1,5 +1,5 @@
 # Passive condition A (armature) of the imitation study, written by flycompile.rl.study.
-# Values: Özdil, Ning et al. 2025, MuJoCo variants (FlyMimic); ../shared/data/README.md.
+# Values: Özdil, Ning et al. 2025, MuJoCo variants (FlyMimic), as listed in the README of the data released with the paper.
 extends: ../../../../../specs/drosophila/foreleg.yaml
 joints:
 - name: thorax_coxa
