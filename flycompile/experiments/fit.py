@@ -99,7 +99,7 @@ class Fit(Experiment):
         (outdir / "checkpoints").mkdir(exist_ok=True)
         pool = Pool(workers=config.workers, scheduler=config.scheduler)
         pool_kind, pool_workers = pool.kind, pool.workers
-        results, failures_all, conv_rows = {}, [], []
+        results, failures_all = {}, []
         t0 = time.perf_counter()
         try:
             for group, seed in zip(config.joints, seeds):
@@ -108,7 +108,6 @@ class Fit(Experiment):
                                 callback=self.callback, progress=config.progress)
                 results[group] = res
                 failures_all += [{"group": group, **f} for f in res.failures]
-                conv_rows += [(group, *row) for row in res.history]
                 _write_pareto(outdir / f"pareto_{group}.csv", ev, res)
         finally:
             pool.close()
