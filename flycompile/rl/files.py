@@ -1,6 +1,7 @@
 """The imitation runs' small CSV files (``eval.csv``, roll-outs), in the results layer's one number format.
 
-Shared by the `imitate` experiment and the study (:mod:`flycompile.rl.study`), below both.
+Shared by the `imitate` experiment and the study (:mod:`flycompile.rl.study`), below both.  Written by
+:func:`flycompile.results.tables.write_csv` itself; read back as rows of floats.
 """
 
 from __future__ import annotations
@@ -8,11 +9,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from flycompile.results import tables
-
-
-def write_csv(path: Path, header, rows) -> None:
-    """A table (``eval.csv``, roll-outs; also the study's), by :func:`flycompile.results.tables.write_csv`."""
-    tables.write_csv(path, header, rows)
+from flycompile.results.tables import write_csv  # noqa: F401  (the one CSV writer; public here for rl callers)
 
 
 def read_csv(path: Path) -> list[dict]:
