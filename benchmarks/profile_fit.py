@@ -9,6 +9,9 @@ chunks of ``CHUNK`` = 4 candidates, each one :meth:`JointEvaluator.evaluate` cal
   (:func:`flycompile.sim.steploop.activation_ends`: the exact activation of each step of a held excitation),
   ``candidate_models`` (one ``MjModel`` copy per candidate) and ``python_frame_loop`` (the rest: the per-frame
   loop of :func:`flycompile.sim.forward.simulate`, prescribed DoFs, applied torques, instability checks, MjData);
+  where the whole frame loop is compiled (:func:`flycompile.sim.steploop.run_frames`) its time is
+  ``compiled_frame_loop``, which then holds the MuJoCo steps, the Hill core and the activation solve too, and
+  ``python_frame_loop`` is what remains around it (the held values, the set-up of each window's batch);
 * ``objectives``: :func:`flycompile.fit.problem.window_objectives`;
 * ``pickling``: what a process pool sends per chunk (the setup dict, rebuilt into an evaluator once per worker,
   and the chunk) and returns (the :class:`EvalResult`), ``pickle.dumps`` + ``loads`` per evaluation.
@@ -64,6 +67,8 @@ def main():
     acc: dict = {}
     steploop.run_block = _timed(acc, "mujoco_and_core", steploop.run_block)
     steploop.activation_ends = _timed(acc, "activation_solve", steploop.activation_ends)
+    if hasattr(steploop, "run_frames"):  # the whole frame loop compiled: its kernels run inside, unwrapped
+        steploop.run_frames = _timed(acc, "compiled_frame_loop", steploop.run_frames)
     steploop._compiled.cache_clear()  # rebind the wrapped kernels
     problem.window_objectives = _timed(acc, "objectives", problem.window_objectives)
     if hasattr(problem.JointEvaluator, "candidate_models"):
@@ -101,12 +106,14 @@ def main():
             t_pickle += time.perf_counter() - tp
         P = args.candidates
         fd = secs["forward_dynamics"]
-        inner = acc.get("mujoco_and_core", 0.0) + acc.get("activation_solve", 0.0) + acc.get("candidate_models", 0.0)
+        inner = (acc.get("mujoco_and_core", 0.0) + acc.get("activation_solve", 0.0) + acc.get("candidate_models", 0.0)
+                 + acc.get("compiled_frame_loop", 0.0))
         split = {"geometry": secs["geometry"] / P, "static_optimization": secs["static_optimization"] / P,
                  "forward_dynamics": fd / P,
                  "fd_mujoco_and_core": acc.get("mujoco_and_core", 0.0) / P,
                  "fd_activation_solve": acc.get("activation_solve", 0.0) / P,
                  "fd_candidate_models": acc.get("candidate_models", 0.0) / P,
+                 "fd_compiled_frame_loop": acc.get("compiled_frame_loop", 0.0) / P,
                  "fd_python_frame_loop": (fd - inner) / P,
                  "objectives": acc.get("objectives", 0.0) / P,
                  "other": (wall - secs["geometry"] - secs["static_optimization"] - fd - acc.get("objectives", 0.0)) / P,

@@ -401,15 +401,13 @@ class CoreActuation(_Actuation):
             self._jit = (steploop.block_runner(), packed.prm, packed.table)
         return self._jit
 
-    def _step_compiled(self, run, datas, u, nstep: int, sel=None) -> None:
-        (fn, act_ends), prm, table = run
+    def _jit_setup(self, datas):
+        """Activation constants broadcast to (B, n) and the addresses of `datas` (cached while they are the same)."""
         pr = self.params
         if self._act_prm is None:
             shp = self.activation.shape
             self._act_prm = tuple(np.ascontiguousarray(np.broadcast_to(np.asarray(x, dtype=float), shp)) for x in
                                   (pr.activation_time_constant, pr.deactivation_time_constant, pr.minimum_activation))
-        tau_a, tau_d, a_min = self._act_prm
-        uc = np.ascontiguousarray(u, dtype=float)
         held = self._jit_adr[0]
         # MjData keep their buffers for life: cache their addresses per batch, holding the MjData themselves
         # (not their ids, which Python may reuse for a new object once an old one is freed)
@@ -417,7 +415,41 @@ class CoreActuation(_Actuation):
             from flycompile.sim.steploop import addresses
 
             self._jit_adr = (tuple(datas), addresses(datas, self.mjmodels))
-        mp, dp, ten, vel, ctrl = self._jit_adr[1]
+        return self._act_prm, self._jit_adr[1]
+
+    def compiled_rows(self, data, members):
+        """The rows `members` of the batch packed for the compiled frame loop (:func:`flycompile.sim.steploop.run_frames`),
+        or None where the compiled loop is not available (then step with :meth:`step`).
+
+        A dict: ``mp, dp, ten, vel, ctrl`` (addresses), ``prm`` (packed constants), ``tau_a, tau_d, a_min``,
+        ``act`` (a copy of their activation), ``force`` (a work array), ``ten_ids, act_ids, dt, table``.  Write
+        the state back with :meth:`store_rows`.
+        """
+        run = self._compiled_loop()
+        if run is None:
+            return None
+        _, prm, table = run
+        datas = _as_datas(data, self.batch)
+        (tau_a, tau_d, a_min), (mp, dp, ten, vel, ctrl) = self._jit_setup(datas)
+        al = np.asarray(members, dtype=np.intp)
+        rows = {k: np.ascontiguousarray(x[al]) for k, x in (("mp", mp), ("dp", dp), ("ten", ten), ("vel", vel),
+                                                             ("ctrl", ctrl), ("prm", prm), ("tau_a", tau_a),
+                                                             ("tau_d", tau_d), ("a_min", a_min),
+                                                             ("act", self.activation))}
+        rows.update(force=np.zeros((len(al), self.n)), ten_ids=self.tendon_ids, act_ids=self.actuator_ids,
+                    dt=self.dt, table=table, kmax=_CHUNK_STEPS)
+        return rows
+
+    def store_rows(self, members, rows) -> None:
+        """Write the activation and last tensions of :meth:`compiled_rows`' members back into this actuation's state."""
+        al = np.asarray(members, dtype=np.intp)
+        self.activation[al] = rows["act"]
+        self.force[al] = rows["force"]
+
+    def _step_compiled(self, run, datas, u, nstep: int, sel=None) -> None:
+        (fn, act_ends), prm, table = run
+        (tau_a, tau_d, a_min), (mp, dp, ten, vel, ctrl) = self._jit_setup(datas)
+        uc = np.ascontiguousarray(u, dtype=float)
         if sel is None:
             act, force, shape = self.activation, self.force, self.activation.shape
         else:  # the active rows only: the loop is per element, so their numbers are those of the whole batch

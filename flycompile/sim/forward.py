@@ -24,6 +24,13 @@ evaluation (:class:`flycompile.fit.problem.JointEvaluator`):
   (:class:`Instability`); the frames before it are kept, the later ones are NaN.
 
 Timing: ``mj_step1`` → force → ``mj_step2`` per physics step for ``core`` (see :mod:`flycompile.sim.actuation`).
+
+Two implementations of the frame loop, the same operations in the same order: with ``core`` actuation where
+the compiled loop is available (:func:`flycompile.sim.steploop.available`) the whole loop runs compiled
+(:func:`flycompile.sim.steploop.run_frames`, one call per stretch of frames without a failure; the reasons
+are named here by :func:`check_state` from the same state), otherwise the Python loop below.  They give the
+same numbers to the bit (tests/sim/test_forward.py; benchmarks/fit_equivalence.py on the fit's candidates);
+the compiled one took the fit's CPU time per evaluation to 0.63–0.65× (results/fit_speed/README.md).
 """
 
 from __future__ import annotations
@@ -80,22 +87,33 @@ def interpolate(x, k: int, w, axis_first: bool = True):
     return (1.0 - w) * x[:, k] + w * x[:, k + 1]
 
 
-def _held_values(plan: ExcitationPlan, x, *, axis_first: bool) -> list:
-    """Per frame interval k, the tuple of :func:`interpolate` values ``(1 − w)·x[k] + w·x[k+1]`` of its sub-intervals.
+def _held_dense(plan: ExcitationPlan, x, *, axis_first: bool) -> tuple[np.ndarray, np.ndarray]:
+    """Every sub-interval's :func:`interpolate` value ``(1 − w)·x[k] + w·x[k+1]``, as one array.
 
-    Computed for all intervals of one length at once (numpy's elementwise products and sums give the same
-    numbers as :func:`interpolate` frame by frame), each value a contiguous array: this takes the
-    interpolation out of the per-frame loop, whose Python overhead is a third of a fit evaluation's time at
-    the fit's chunk size (results/fit_speed/README.md).
+    Returns ``(steps, values)``: ``steps`` (T-1, J) the physics steps of sub-interval j of frame interval k (0:
+    none; J the most sub-intervals of an interval), ``values`` (T-1, J, ...) their values.  Computed for all
+    intervals of one length at once (numpy's elementwise products and sums give the same numbers as
+    :func:`interpolate` frame by frame): this takes the interpolation out of the per-frame loop, whose Python
+    overhead was a third of a fit evaluation's time at the fit's chunk size (results/fit_speed/README.md).
     """
-    xs = x if axis_first else np.moveaxis(x, 1, 0)  # frames first
-    out: list = [None] * len(plan.n_frame)
+    xs = np.asarray(x, dtype=float)
+    xs = xs if axis_first else np.moveaxis(xs, 1, 0)  # frames first
+    n_int = len(plan.n_frame)
+    J = max(len(p) for p in plan.by_length.values())
+    steps = np.zeros((n_int, J), dtype=np.int64)
+    vals = np.zeros((n_int, J) + xs.shape[1:])
     for length, pieces in plan.by_length.items():
         ks = np.flatnonzero(plan.n_frame == length)
-        vals = [np.ascontiguousarray((1.0 - w) * xs[ks] + w * xs[ks + 1]) for _, w in pieces]
-        for i, k in enumerate(ks.tolist()):
-            out[k] = tuple(v[i] for v in vals)
-    return out
+        for j, (ns, w) in enumerate(pieces):
+            steps[ks, j] = ns
+            vals[ks, j] = (1.0 - w) * xs[ks] + w * xs[ks + 1]
+    return steps, vals
+
+
+def _held_values(plan: ExcitationPlan, x, *, axis_first: bool) -> list:
+    """Per frame interval k, the tuple of :func:`interpolate` values of its sub-intervals (:func:`_held_dense`)."""
+    steps, vals = _held_dense(plan, x, axis_first=axis_first)
+    return [tuple(vals[k, j] for j in range(len(plan.pieces(k)))) for k in range(len(plan.n_frame))]
 
 
 # ----------------------------------------------------------------------------- instability
@@ -193,6 +211,13 @@ def simulate(actuation, datas: Sequence, t, excitations, settings: SimSettings, 
         from tqdm import tqdm
 
         it = tqdm(it, desc="forward dynamics", unit="frame", leave=False)
+    rows = actuation.compiled_rows(datas, alive) if hasattr(actuation, "compiled_rows") else None
+    if rows is not None:  # the whole frame loop compiled (flycompile.sim.steploop.run_frames): the same numbers
+        t0 = time.perf_counter()
+        steps = _simulate_compiled(actuation, rows, datas, plan, E, settings, t, qa, va, ref_q, applied, applied_dofs,
+                                   prescribed, it, q_out, qd_out, a_out, frames, instability)
+        return ForwardRun(q=q_out, qd=qd_out, activation=a_out, instability=instability, frames=frames, steps=steps,
+                          seconds=time.perf_counter() - t0)
     held_u = _held_values(plan, E, axis_first=False)  # per frame interval: (B, n) per sub-interval
     held_tq = None if applied is None else _held_values(plan, np.asarray(applied, dtype=float), axis_first=True)
     max_speed, max_dev = settings.max_speed_rad_s, settings.max_deviation_rad
@@ -237,3 +262,83 @@ def simulate(actuation, datas: Sequence, t, excitations, settings: SimSettings, 
             frames[alive] = k + 2
     return ForwardRun(q=q_out, qd=qd_out, activation=a_out, instability=instability, frames=frames, steps=steps,
                       seconds=time.perf_counter() - t0)
+
+
+_PROGRESS_FRAMES = 50  # frame intervals per compiled call when a progress bar is shown
+
+
+def _simulate_compiled(actuation, rows, datas, plan, E, settings, t, qa, va, ref_q, applied, applied_dofs, prescribed,
+                       it, q_out, qd_out, a_out, frames, instability) -> int:
+    """:func:`simulate`'s frame loop as one compiled call per stretch of frames without a failure; returns the steps.
+
+    The compiled loop (:func:`flycompile.sim.steploop.run_frames`) makes the Python loop's operations in its
+    order; it returns at the first frame where a member fails, whose reason :func:`check_state` names here
+    from the same state, and goes on with the others.  Why: the Python loop's overhead was 20–28 % of a fit
+    evaluation (results/fit_speed/README.md).
+    """
+    import mujoco
+
+    from flycompile.sim import steploop
+
+    run = steploop.frame_runner()
+    bad_acc = int(mujoco.mjtWarning.mjWARN_BADQACC)
+    B = len(datas)
+    m = actuation.mjmodel
+    n_q, n_v = int(m.nq), int(m.nv)
+    piece_steps, held_u = _held_dense(plan, E, axis_first=False)  # (T-1, J), (T-1, J, B, n)
+    idx = np.zeros(0, dtype=np.intp)
+    if applied is None:
+        held_tq, a_dofs = np.zeros((len(plan.n_frame), piece_steps.shape[1], 0)), idx
+    else:
+        held_tq = _held_dense(plan, applied, axis_first=True)[1]
+        a_dofs = np.ascontiguousarray(applied_dofs, dtype=np.intp)
+    if prescribed is None:
+        pq = pqd = np.zeros((len(t), 0))
+        p_q = p_v = idx
+    else:
+        pq, pqd, p_q, p_v = prescribed
+        pq, pqd = np.ascontiguousarray(pq, dtype=float), np.ascontiguousarray(pqd, dtype=float)
+        p_q, p_v = np.ascontiguousarray(p_q, dtype=np.intp), np.ascontiguousarray(p_v, dtype=np.intp)
+    qa, va = np.ascontiguousarray(qa, dtype=np.intp), np.ascontiguousarray(va, dtype=np.intp)
+    ref = np.ascontiguousarray(ref_q, dtype=float)
+    max_speed, max_dev = float(settings.max_speed_rad_s), float(settings.max_deviation_rad)
+    n = E.shape[-1]
+    T = len(t)
+    bar = it if hasattr(it, "update") else None  # a tqdm bar over the frame intervals, or None
+    alive = list(range(B))
+    k, steps = 0, 0
+    while alive and k < T - 1:
+        members = np.asarray(alive, dtype=np.intp)
+        st = steploop.state_addresses([datas[p] for p in alive], bad_acc)
+        P = len(alive)
+        u = np.empty((P, n))
+        ends = np.empty((rows["kmax"], P, n))
+        flag = np.zeros(P, dtype=np.bool_)
+        while k < T - 1:
+            k1 = T - 1 if bar is None else min(T - 1, k + _PROGRESS_FRAMES)
+            k_next, ns = run(k, k1, members, rows["mp"], rows["dp"], rows["ten"], rows["vel"], rows["ctrl"], *st,
+                             rows["ten_ids"], rows["act_ids"], rows["prm"], rows["act"], rows["tau_a"], rows["tau_d"],
+                             rows["a_min"], rows["dt"], n_q, n_v, piece_steps, held_u, held_tq, a_dofs, pq, pqd, p_q,
+                             p_v, qa, va, ref, max_speed, max_dev, u, ends, rows["force"], q_out, qd_out, a_out,
+                             frames, flag, *rows["table"])
+            steps += int(ns)
+            if bar is not None:
+                bar.update(int(k_next - k))
+            k = int(k_next)
+            if flag.any():
+                break
+        actuation.store_rows(members, rows)
+        if not flag.any():
+            break
+        for i in np.flatnonzero(flag):  # name each failure from the same state (check_state's order)
+            p = alive[i]
+            d = datas[p]
+            reason, j, limit = check_state(d.qpos[qa], d.qvel[va], ref[k], d.warning[bad_acc].number > 0, settings)
+            instability[p] = Instability(frame=int(k), time_s=float(t[k]), last_good_time_s=float(t[k - 1]),
+                                         dof=j, reason=reason, limit=limit)
+        alive = [p for p, bad in zip(alive, flag) if not bad]
+        if alive:
+            rows = actuation.compiled_rows(datas, alive)
+    if bar is not None and hasattr(bar, "close"):
+        bar.close()
+    return steps

@@ -37,7 +37,7 @@ import os
 
 import numpy as np
 
-__all__ = ["CoreKernelParams", "addresses", "available", "block_runner"]
+__all__ = ["CoreKernelParams", "addresses", "available", "block_runner", "frame_runner", "state_addresses"]
 
 from flycompile.muscle.tabulated import FPE_SHIFT as _FPE_SHIFT  # module globals: numba freezes them as constants
 from flycompile.muscle.tabulated import FV_SHIFT as _FV_SHIFT
@@ -224,9 +224,119 @@ if numba is not None:
                 _call(step2, mptr[p], dptr[p])
 
 
+    # the kernels run_frames calls, under names of their own: numba resolves them when run_frames compiles, and a
+    # profiler that wraps the public names in Python (benchmarks/profile_fit.py) must not reach inside it
+    _block_kernel = run_block
+    _activation_kernel = activation_ends
+
+    @intrinsic
+    def _as_i32ptr(typingctx, addr):
+        """An integer address (of an int32 inside MjData: a warning counter) as an int32*."""
+        sig = types.CPointer(types.int32)(types.intp)
+
+        def codegen(context, builder, signature, args):
+            return builder.inttoptr(args[0], context.get_value_type(types.CPointer(types.int32)))
+
+        return sig, codegen
+
+    @numba.njit(cache=True)
+    def run_frames(step1, step2, k0, k1, members, mptr, dptr, ten_adr, vel_adr, ctrl_adr, qpos_adr, qvel_adr,
+                   qfrc_adr, warn_adr, ten_ids, act_ids, prm, act, tau_a, tau_d, a_min, dt, n_q, n_v,
+                   piece_steps, held_u, held_tq, applied_dofs, pq, pqd, p_q, p_v, qa, va, ref_q, max_speed,
+                   max_dev, u, ends, F, q_out, qd_out, a_out, frames, flag, first, split, start, coef, inv_w, off,
+                   top):
+        """Frame intervals k0..k1-1 of :func:`flycompile.sim.forward.simulate` for the live members, compiled.
+
+        The same operations in the same order as the Python frame loop there (so the same numbers to the bit):
+        per frame interval k, the prescribed DoFs' (q, qd) are set (``p_q`` empty: none); per sub-interval j
+        with ``piece_steps[k, j]`` > 0 steps, the applied torques ``held_tq[k, j]`` are written to
+        ``qfrc_applied[applied_dofs]`` (``applied_dofs`` empty: none) and the members step with the held
+        excitation ``held_u[k, j, members[p]]`` in blocks of at most ``ends.shape[0]`` physics steps
+        (:func:`activation_ends` then :func:`run_block`, as ``CoreActuation`` steps); after the frame, each
+        member's checked state is tested in :func:`flycompile.sim.forward.check_state`'s conditions (MuJoCo's
+        bad-acceleration counter, non-finite q/qd, |qd| > max_speed, |q − q_ref| > max_dev).  Members that pass
+        get their q, qd, activation written at frame k+1 of the (B, T, ·) outputs and ``frames`` = k+2.  Returns
+        ``(next frame interval, physics steps)``: k1, or k+1 after the first frame where some member failed
+        (``flag[p]`` True; the caller names the reason and goes on with the others).
+        """
+        P, n = act.shape
+        D = qa.shape[0]
+        n_ten = ten_ids.max() + 1
+        n_act = act_ids.max() + 1
+        kmax = ends.shape[0]
+        steps = 0
+        for k in range(k0, k1):
+            if p_q.shape[0] > 0:  # these DoFs follow the reference (the fit's joint isolation)
+                for p in range(P):
+                    Q = numba.carray(_as_ptr(qpos_adr[p]), (n_q,))
+                    Vq = numba.carray(_as_ptr(qvel_adr[p]), (n_v,))
+                    for j in range(p_q.shape[0]):
+                        Q[p_q[j]] = pq[k, j]
+                    for j in range(p_v.shape[0]):
+                        Vq[p_v[j]] = pqd[k, j]
+            for jp in range(piece_steps.shape[1]):
+                ns = piece_steps[k, jp]
+                if ns <= 0:
+                    continue
+                if applied_dofs.shape[0] > 0:
+                    for p in range(P):
+                        A = numba.carray(_as_ptr(qfrc_adr[p]), (n_v,))
+                        for j in range(applied_dofs.shape[0]):
+                            A[applied_dofs[j]] = held_tq[k, jp, j]
+                for p in range(P):
+                    for i in range(n):
+                        u[p, i] = held_u[k, jp, members[p], i]
+                done = 0
+                while done < ns:
+                    kc = min(kmax, ns - done)
+                    e = ends[:kc]
+                    _activation_kernel(act, u, tau_a, tau_d, a_min, dt, e)
+                    _block_kernel(step1, step2, mptr, dptr, ten_adr, vel_adr, ctrl_adr, ten_ids, act_ids, prm, act, e,
+                                  F, first, split, start, coef, inv_w, off, top)
+                    for p in range(P):
+                        for i in range(n):
+                            act[p, i] = e[kc - 1, p, i]
+                    done += kc
+                steps += ns
+            anyflag = False
+            for p in range(P):
+                Q = numba.carray(_as_ptr(qpos_adr[p]), (n_q,))
+                Vq = numba.carray(_as_ptr(qvel_adr[p]), (n_v,))
+                W = numba.carray(_as_i32ptr(warn_adr[p]), (1,))
+                bad = W[0] > 0
+                spd = False
+                dev = False
+                for j in range(D):
+                    x = Q[qa[j]]
+                    v = Vq[va[j]]
+                    if not (np.isfinite(x) and np.isfinite(v)):
+                        bad = True
+                    if abs(v) > max_speed:
+                        spd = True
+                    if abs(x - ref_q[k + 1, j]) > max_dev:
+                        dev = True
+                flag[p] = bad or spd or dev
+                anyflag = anyflag or flag[p]
+            for p in range(P):
+                if flag[p]:
+                    continue
+                b = members[p]
+                Q = numba.carray(_as_ptr(qpos_adr[p]), (n_q,))
+                Vq = numba.carray(_as_ptr(qvel_adr[p]), (n_v,))
+                for j in range(D):
+                    q_out[b, k + 1, j] = Q[qa[j]]
+                    qd_out[b, k + 1, j] = Vq[va[j]]
+                for i in range(n):
+                    a_out[b, k + 1, i] = act[p, i]
+                frames[b] = k + 2
+            if anyflag:
+                return k + 1, steps
+        return k1, steps
+
+
 @functools.lru_cache(maxsize=1)
 def _compiled():
-    """(run_block, activation_ends) bound to this process's mj_step1/mj_step2, or None if unavailable."""
+    """(run_block, activation_ends, run_frames) bound to this process's mj_step1/mj_step2, or None if unavailable."""
     lib = _mujoco_lib()
     if lib is None or numba is None:
         return None
@@ -236,7 +346,10 @@ def _compiled():
     def run(*args):
         return run_block(s1, s2, *args)
 
-    return run, activation_ends
+    def frames(*args):
+        return run_frames(s1, s2, *args)
+
+    return run, activation_ends, frames
 
 
 def available() -> bool:
@@ -258,7 +371,12 @@ class CoreKernelParams:
 
 def block_runner():
     """The compiled ``(run_block, activation_ends)`` functions (see :func:`_compiled`), or None if not :func:`available`."""
-    return _compiled() if available() else None
+    return _compiled()[:2] if available() else None
+
+
+def frame_runner():
+    """The compiled :func:`run_frames` bound to this process's mj_step1/mj_step2, or None if not :func:`available`."""
+    return _compiled()[2] if available() else None
 
 
 def addresses(datas, models) -> tuple[np.ndarray, ...]:
@@ -269,3 +387,14 @@ def addresses(datas, models) -> tuple[np.ndarray, ...]:
     vel = np.array([d.ten_velocity.ctypes.data for d in datas], dtype=np.intp)
     ctrl = np.array([d.ctrl.ctypes.data for d in datas], dtype=np.intp)
     return mp, dp, ten, vel, ctrl
+
+
+def state_addresses(datas, bad_warning: int) -> tuple[np.ndarray, ...]:
+    """Raw addresses of each MjData's qpos, qvel, qfrc_applied and of the counter of MuJoCo warning `bad_warning`
+    (``warning[bad_warning].number``, an int32), for :func:`run_frames`."""
+    qp = np.array([d.qpos.ctypes.data for d in datas], dtype=np.intp)
+    qv = np.array([d.qvel.ctypes.data for d in datas], dtype=np.intp)
+    qf = np.array([d.qfrc_applied.ctypes.data for d in datas], dtype=np.intp)
+    num = [d.warning.number for d in datas]  # views into MjData: stride = sizeof(mjWarningStat)
+    wa = np.array([w.ctypes.data + bad_warning * w.strides[0] for w in num], dtype=np.intp)
+    return qp, qv, qf, wa

@@ -112,6 +112,57 @@ def test_a_member_does_not_depend_on_the_batch(one_group, monkeypatch, jit):
         assert r1[0] == reasons[p]
 
 
+@pytest.mark.parametrize("limits", [{}, {"max_deviation_rad": 0.08}])
+def test_the_compiled_frame_loop_is_the_python_frame_loop(monkeypatch, limits):
+    """The whole frame loop compiled (steploop.run_frames) gives the Python loop's numbers to the bit: the fit's
+    joint isolation (prescribed DoFs, applied torques), a batch whose members fail at different frames, and their
+    reasons; and replay's reserves with a progress bar."""
+    pytest.importorskip("pymoo")
+    from flycompile.fit.problem import EvalSettings, JointEvaluator, _Ref
+    from flycompile.sim import steploop
+    from flycompile.sim.actuation import CoreActuation
+
+    if not steploop.available():
+        pytest.skip("the compiled loop is not available here")
+    model = load_model(ROOT / "specs" / "drosophila" / "foreleg.yaml")
+    mo = _motion(model, T=30)
+    ev = JointEvaluator(model, "CTr", walking=[], grooming=[], settings=EvalSettings(**limits))
+    assert ev.other  # the other joints' DoFs are prescribed and get applied torques
+    rng = np.random.default_rng(5)
+    ref = _Ref(kind="walking", motion=mo, tau_net=rng.normal(0.0, 0.3, mo.q.shape), xpos=None, xmat=None,
+               axis=None, anchor=None, good=np.ones(mo.n_frames, dtype=bool))
+    P = 4
+    X = ev.space.xl + (ev.space.xu - ev.space.xl) * rng.random((P, ev.space.n_var))
+    n = len(ev.space.muscles)
+    params = ev.space.muscle_params(model, ev.space.values(X, np.full((P, n), 10.0)))
+    A = rng.uniform(0.01, 0.5, size=(P, mo.n_frames, n))
+    A[1] = 1.0  # fully on
+    A[2, 12:] = 1.0
+    runs = {}
+    for mode in ("compiled", "python"):
+        if mode == "python":
+            monkeypatch.setattr(CoreActuation, "compiled_rows", lambda self, data, members: None)
+        runs[mode] = ev.forward(X, params, ref, A)
+    (q_c, r_c), (q_p, r_p) = runs["compiled"], runs["python"]
+    assert np.array_equal(q_c, q_p, equal_nan=True)
+    assert list(r_c) == list(r_p)
+    if limits:
+        assert sum(r is not None for r in r_c) >= 2 and len(set(r_c)) >= 3  # members fail at different frames
+    monkeypatch.undo()
+    # replay: reserves as applied torques on every DoF, the compiled loop in stretches for the progress bar
+    s = SimSettings(**limits)
+    mj = compile_for(model, "core", options=CompileOptions(timestep=s.timestep))
+    Ar = rng.uniform(0.01, 0.5, size=(mo.n_frames, len(model.muscles)))
+    tau = rng.normal(0.0, 0.2, mo.q.shape)
+    out = {}
+    for mode in ("compiled", "python"):
+        if mode == "python":
+            monkeypatch.setattr(CoreActuation, "compiled_rows", lambda self, data, members: None)
+        out[mode] = forward_replay(model, mj, mo, Ar, settings=s, reserve_torque=tau, progress=True)
+    assert np.array_equal(out["compiled"].q, out["python"].q, equal_nan=True)
+    assert out["compiled"].instability == out["python"].instability
+
+
 def test_each_instability_reason_is_reported(one_group):
     model = one_group
     mo = _motion(model, T=40)
