@@ -1,6 +1,7 @@
 """Write data/motions/walking_df3d_sixleg.npz: the DeepFly3D walking recording's six legs through IK, one motion.
 
     python scripts/make_sixleg_motion.py [--out data/motions] [--report data/motions/walking_df3d_sixleg.json]
+    python scripts/make_sixleg_motion.py --symmetry     # walking_df3d_sixleg_symmetric.npz (+ .json), see below
 
 Each leg is solved by the `ik` experiment with exactly the conventions of the foreleg's held-out walking motion
 (``walking_df3d_lf.npz``; ``IK_MOTION`` of scripts/make_motions.py: landmarks ThC, CTr, FTi, TiTa, thorax axes,
@@ -19,6 +20,14 @@ which the six-leg replay scores each leg by) and counted in the report.  The rep
 keypoint residuals, the frames at a joint limit per DoF and the bad samples: a leg whose IK fails (large
 residuals, many limit hits; e.g. a leg whose recorded range exceeds the spec's) is reported there, not hidden.
 Deterministic: the IK is seeded (seed 0) and its restarts are seeded from it; the files carry no time stamp.
+
+``--symmetry``: the same, with the body's yaw and roll in the recording's thorax axes estimated from the left–right
+symmetry of the legs (:func:`flycompile.ik.align.symmetry_rotation`: the rotation for which the left legs' mean
+keypoints are the mirror images of the right legs') and undone in every leg's alignment (``rotation_xyz_deg``
+of ``ik``, mirrored for the right legs), into ``walking_df3d_sixleg_symmetric.npz``.  Why: DeepFly3D's aligner
+puts every thorax–coxa point at a template constant, so a fly that sits yawed in the rig is not rotated back,
+and its left and right legs then walk at angles a symmetric gait does not explain (data/motions/README.md).
+An estimate: it assumes the fly's mean posture over the trial is symmetric.
 """
 
 from __future__ import annotations
@@ -47,6 +56,7 @@ SPECS = Path("specs") / "drosophila"
 LEGS = ("LF", "LM", "LH", "RF", "RM", "RH")  # fly.yaml's order
 LEFT_SPEC = {"F": "foreleg.yaml", "M": "midleg.yaml", "H": "hindleg.yaml"}
 OUT_NAME = "walking_df3d_sixleg.npz"
+SYMMETRIC_NAME = "walking_df3d_sixleg_symmetric.npz"
 
 
 def mirrored_keypoints(src: Path, leg: str, dst: Path) -> Path:
@@ -67,13 +77,18 @@ def mirrored_keypoints(src: Path, leg: str, dst: Path) -> Path:
     return dst
 
 
-def solve_leg(leg: str, tmp: Path) -> tuple[Motion, dict]:
-    """IK of one leg on its left spec; the motion under fly.yaml's DoF names of `leg`, and the IK summary."""
+def solve_leg(leg: str, tmp: Path, rotation: dict | None = None) -> tuple[Motion, dict]:
+    """IK of one leg on its left spec; the motion under fly.yaml's DoF names of `leg`, and the IK summary.
+
+    ``rotation``: :func:`flycompile.ik.align.symmetry_rotation`'s result, whose body rotation is undone."""
     left = "L" + leg[1]
     spec = ROOT / SPECS / LEFT_SPEC[leg[1]]
     model = load_model(spec)
     kp = WALK_KP if leg == left else mirrored_keypoints(WALK_KP, leg, tmp / f"{leg}_mirrored_pose3d.csv")
     cfg = dict(IK_MOTION, keypoints=str(kp), leg=left, plot=False)
+    if rotation is not None:
+        cfg["rotation_xyz_deg"] = list(rotation["rotation_xyz_deg_left" if leg == left
+                                                else "rotation_xyz_deg_right_mirrored"])
     res = InverseKinematics().run(model, config=cfg, seed=0, outdir=tmp / leg)
     m = load_motion(tmp / leg / "motion_bout1.npz", model)
     names = tuple(d.replace(left, leg, 1) if leg != left else d for d in m.dof_names)
@@ -94,18 +109,31 @@ def solve_leg(leg: str, tmp: Path) -> tuple[Motion, dict]:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", default=str(ROOT / "data" / "motions"))
-    ap.add_argument("--report", default=None, help="report JSON (default: <out>/walking_df3d_sixleg.json)")
+    ap.add_argument("--report", default=None, help="report JSON (default: <out>/<motion name>.json)")
+    ap.add_argument("--symmetry", action="store_true",
+                    help="undo the body yaw/roll estimated from the legs' left-right symmetry (see the docstring)")
     a = ap.parse_args(argv)
     out = Path(a.out).resolve()
-    report_path = Path(a.report).resolve() if a.report else out / "walking_df3d_sixleg.json"
+    out_name = SYMMETRIC_NAME if a.symmetry else OUT_NAME
+    report_path = Path(a.report).resolve() if a.report else out / (Path(out_name).stem + ".json")
     os.chdir(ROOT)  # relative recording paths, so the files name no absolute path
     out.mkdir(parents=True, exist_ok=True)
     motions, report = {}, {"keypoints": WALK_KP.name, "ik": {k: v for k, v in IK_MOTION.items() if k != "leg"},
                            "legs": {}}
+    rotation = None
+    if a.symmetry:
+        from flycompile.ik.align import symmetry_rotation
+
+        rotation = symmetry_rotation(read_table(WALK_KP), [("LF", "RF"), ("LM", "RM"), ("LH", "RH")],
+                                     ["ThC", "CTr", "FTi", "TiTa", "Claw"])
+        report["symmetry_rotation"] = rotation
+        print(f"symmetry: body yaw {rotation['yaw_deg']:.2f} deg, roll {rotation['roll_deg']:.2f} deg; left-right "
+              f"asymmetry of the mean keypoints {1000 * rotation['rms_before_mm']:.0f} -> "
+              f"{1000 * rotation['rms_after_mm']:.0f} um rms", flush=True)
     with tempfile.TemporaryDirectory(prefix="flycompile-sixleg-") as tmp:
         for leg in LEGS:
             print(f"ik: {leg}", flush=True)
-            motions[leg], report["legs"][leg] = solve_leg(leg, Path(tmp))
+            motions[leg], report["legs"][leg] = solve_leg(leg, Path(tmp), rotation)
     t = motions[LEGS[0]].t
     for leg, m in motions.items():
         if m.t.shape != t.shape or not np.array_equal(m.t, t):
@@ -123,10 +151,15 @@ def main(argv=None) -> int:
             # each leg's own bad samples (rows of this file): the six-leg replay scores a leg on its own good
             # samples (flycompile.experiments.replay_fly.leg_mask), not only where every leg is good
             "bad_samples_by_leg": {leg: np.flatnonzero(~motions[leg].mask).tolist() for leg in LEGS}}
+    if rotation is not None:
+        prov["symmetry_rotation"] = {k: rotation[k] for k in ("yaw_deg", "roll_deg", "rms_before_mm", "rms_after_mm",
+                                                               "method")}
+        prov["procedure"] += "; the body yaw/roll estimated from left-right symmetry undone in every leg's alignment"
     motion = Motion(t=t, q=cat["q"][:, order], qd=cat["qd"][:, order], qdd=cat["qdd"][:, order], mask=mask,
-                    dof_names=tuple(fly.dof_names), source=f"IK of {WALK_KP.name}, six legs", provenance=prov)
-    save_motion(motion, out / OUT_NAME)
-    report.update({"motion": OUT_NAME, "samples": int(len(t)), "bad_samples_all_legs": int((~mask).sum())})
+                    dof_names=tuple(fly.dof_names), source=f"IK of {WALK_KP.name}, six legs" + (", body yaw/roll by symmetry undone" if rotation else ""),
+                    provenance=prov)
+    save_motion(motion, out / out_name)
+    report.update({"motion": out_name, "samples": int(len(t)), "bad_samples_all_legs": int((~mask).sum())})
     atomic_write_text(report_path, json.dumps(r6(report), indent=1) + "\n")
     for leg in LEGS:
         r = report["legs"][leg]
@@ -134,7 +167,7 @@ def main(argv=None) -> int:
         lim = {d: v["fraction"] for d, v in r["limit_hits"].items() if v.get("fraction")}
         print(f"{leg}: residual median/p95 µm {res}; bad samples {r['bad_samples_500hz']}; at a limit: "
               + (", ".join(f"{d} {100 * f:.0f} %" for d, f in lim.items()) or "none"))
-    print(f"wrote {out / OUT_NAME} and {report_path}")
+    print(f"wrote {out / out_name} and {report_path}")
     return 0
 
 

@@ -138,3 +138,83 @@ def make_alignment(cfg: IKSettings, model, kin, landmarks, P, valid, table) -> A
     info["scale"] = cfg.scale
     info["scales"] = scales.tolist()
     return Alignment(R, o, X0[o], cfg.scale, scales, info)
+
+
+# ----------------------------------------------------------------------------- left–right symmetry of a recording
+
+
+def _rot_z(a: float) -> np.ndarray:
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _rot_x(a: float) -> np.ndarray:
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+_MIRROR_Y = np.diag([1.0, -1.0, 1.0])  # the thorax's sagittal (xz) plane in NeuroMechFly-aligned axes
+
+
+def symmetry_rotation(table, pairs, keypoints, origin: str = "ThC") -> dict:
+    """The yaw and roll of the body in a recording's thorax axes that make its left legs, on average, the mirror
+    images of their right partners.
+
+    Why: pose estimates aligned to the NeuroMechFly template (DeepFly3D) put every leg's thorax–coxa point at a
+    template constant, so the body's true orientation in those axes is not recorded; if the fly sits yawed in
+    them, the left and right legs' angles differ by far more than a symmetric gait explains (the ThC angles
+    absorb the rotation), and a model fitted on one side fails on the other.  Here the body rotation Q is the
+    one for which Qᵀ v_L ≈ M Qᵀ v_R, with v the time-mean of each keypoint relative to its leg's `origin`
+    keypoint and M the mirror y → −y, over every pair and keypoint (least squares, scipy).  Q = R_z(yaw) ·
+    R_x(roll); a pitch (about y) commutes with M and leaves the asymmetry unchanged, so it cannot be
+    estimated this way and is 0.  An **estimate** that assumes the fly's mean posture is symmetric: a fly that
+    turns for the whole recording is asymmetric and would be rotated as if yawed.
+
+    ``table``: a :class:`~flycompile.motion.formats.Table` with columns ``{leg}_{keypoint}_{x,y,z}``; ``pairs``:
+    ``[(left, right), ...]`` leg prefixes, e.g. ``[("LF", "RF"), ("LM", "RM"), ("LH", "RH")]``.  Returns the
+    angles (deg), the rotations to apply to a leg's keypoints about its origin (``rotation_xyz_deg`` of ``ik``:
+    body-fixed XYZ; the left legs' and, for right legs mirrored onto the left spec, theirs), the residual RMS
+    (mm) before and after, and the yaw each pair alone gives (a check that one rotation explains them all).
+    """
+    from scipy.optimize import least_squares
+
+    def mean_rel(leg: str, kp: str) -> np.ndarray:
+        try:
+            P = np.stack([np.asarray(table.col(f"{leg}_{kp}_{a}"), dtype=float) for a in AXES], axis=1)
+            O = np.stack([np.asarray(table.col(f"{leg}_{origin}_{a}"), dtype=float) for a in AXES], axis=1)
+        except (KeyError, ValueError) as e:
+            raise FlycompileError(f"symmetry rotation: the recording has no columns {leg}_{kp}_x/y/z or "
+                                  f"{leg}_{origin}_x/y/z ({e})") from None
+        rel = P - O
+        ok = np.all(np.isfinite(rel), axis=1)
+        if not ok.any():
+            raise FlycompileError(f"symmetry rotation: {leg}_{kp} has no finite frame")
+        return rel[ok].mean(axis=0)
+
+    kps = [k for k in keypoints if k != origin]
+    V = {(leg, kp): mean_rel(leg, kp) for pair in pairs for leg in pair for kp in kps}
+
+    def residual(p, which=None):
+        Qt = (_rot_z(p[0]) @ _rot_x(p[1] if len(p) > 1 else 0.0)).T
+        use = pairs if which is None else [which]
+        return np.concatenate([Qt @ V[(left, kp)] - _MIRROR_Y @ (Qt @ V[(right, kp)])
+                               for left, right in use for kp in kps])
+
+    before = residual(np.zeros(2))
+    sol = least_squares(residual, np.zeros(2))
+    yaw, roll = (float(np.degrees(x)) for x in sol.x)
+    per_pair = {}
+    for pair in pairs:
+        s1 = least_squares(lambda p: residual(p, pair), np.zeros(1))
+        per_pair[f"{pair[0]}/{pair[1]}"] = {"yaw_deg": float(np.degrees(s1.x[0])),
+                                           "rms_before_mm": float(np.sqrt(np.mean(residual(np.zeros(1), pair) ** 2))),
+                                           "rms_after_mm": float(np.sqrt(np.mean(s1.fun ** 2)))}
+    # Qᵀ = R_x(−roll) R_z(−yaw) is body-fixed XYZ (−roll, 0, −yaw); a right leg mirrored onto the left spec
+    # sees M Qᵀ M = R_x(roll) R_z(yaw)
+    return {"yaw_deg": yaw, "roll_deg": roll,
+            "rotation_xyz_deg_left": (-roll, 0.0, -yaw), "rotation_xyz_deg_right_mirrored": (roll, 0.0, yaw),
+            "rms_before_mm": float(np.sqrt(np.mean(before ** 2))), "rms_after_mm": float(np.sqrt(np.mean(sol.fun ** 2))),
+            "pairs": per_pair, "keypoints": kps, "origin": origin,
+            "method": "least squares of Qᵀ v_L − M Qᵀ v_R over the time-mean keypoints relative to the origin "
+                      "keypoint, Q = R_z(yaw) R_x(roll) (flycompile.ik.align.symmetry_rotation): an estimate that "
+                      "assumes a symmetric mean posture"}
