@@ -264,8 +264,14 @@ def test_a_long_run_says_how_long_before_it_starts(monkeypatch, capsys, tmp_path
     assert _run_recording_stderr(monkeypatch, capsys, Fit, fit) == ""
     err = _run_recording_stderr(monkeypatch, capsys, Fit, fit + ["--set", "finetune_generations=33",
                                                                  "--set", "warmup_generations=10"])
-    minutes = 19780 * SECONDS_PER_EVALUATION / 2 / 60
+    minutes = 19780 * SECONDS_PER_EVALUATION / 2 / 60  # the default windows
     assert f"fit: expect this run to take about {minutes:.0f} min" in err and "19,780 evaluations" in err
+    # longer windows take proportionally longer: twice the grooming window, 0.448 + 1.0 s of motion
+    longer = fit + ["--set", "finetune_generations=33", "--set", "warmup_generations=10", "--set",
+                    'grooming=[{"motion": "data/motions/grooming_bout1.npz", "duration_s": 1.0}]']
+    err = _run_recording_stderr(monkeypatch, capsys, Fit, longer)
+    minutes2 = minutes * (0.448 + 1.0) / 0.948
+    assert f"fit: expect this run to take about {minutes2:.0f} min" in err and "1.4 s of motion" in err
 
 
 def test_run_exp_help_of_an_unknown_experiment_names_the_available_ones(capsys):

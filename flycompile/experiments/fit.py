@@ -171,12 +171,32 @@ class FitConfig(FitSettings, ExperimentConfig):
         return v
 
 
-#: CPU seconds of one candidate evaluation (geometry, batched SO, lockstep FD of walking + grooming) on the default
-#: windows (0.95 s of motion, 9460 physics steps at 1e-4 s): ``benchmarks/bench_fit.py`` on the project's 2-core
-#: machine, batch 40 on one core, gave 0.079 s (ThC, CTr) and 0.061 s (FTi) (results/fit_foreleg_arm5e-5_ctr120/
-#: bench_fit.json); the committed full fits (19,780 evaluations on 2 workers) took 0.08-0.23 CPU s per evaluation,
-#: the machine's load deciding.  Cost grows with the windows' length and 1/timestep.
-SECONDS_PER_EVALUATION = 0.08
+#: CPU seconds per second of reference motion of one candidate evaluation (geometry, SO, lockstep FD of every
+#: training window) at the default timestep, measured: the foreleg refit (results/fit_foreleg_refit/README.md,
+#: "Time", with the compiled frame loop) took 1,528 s of fitting on 2 workers for 9,800 evaluations of 1.448 s of
+#: motion each (2 x 1528 / 9800 / 1.448 = 0.215; per joint 0.25 ThC and CTr, 0.17 FTi) on this project's 2-core
+#: machine.  Cost grows with the windows' length and 1/timestep.
+SECONDS_PER_MOTION_SECOND = 0.22
+#: the default windows' motion (the FlyMimic walking clip, 0.448 s, and 0.5 s of grooming bout 1), s
+DEFAULT_WINDOW_SECONDS = 0.948
+#: CPU seconds of one evaluation on the default windows (for the record: SECONDS_PER_MOTION_SECOND x their length)
+SECONDS_PER_EVALUATION = SECONDS_PER_MOTION_SECOND * DEFAULT_WINDOW_SECONDS
+
+
+def _window_seconds(w) -> float:
+    """A training window's length in s, for the time estimate: its ``duration_s``, else its motion's length after
+    ``start_s`` (read from the file's time axis, an .npz's ``t``); the default grooming window's 0.5 s when that
+    cannot be read cheaply (the estimate is only an estimate; the run reads the file properly)."""
+    if w.duration_s is not None:
+        return float(w.duration_s)
+    try:
+        from flycompile.paths import resolve_input
+
+        with np.load(resolve_input(w.motion), allow_pickle=False) as z:
+            t = np.asarray(z["t"], dtype=float)
+        return max(0.0, float(t[-1] - t[0]) - float(w.start_s))
+    except Exception:  # noqa: BLE001  (CSV or other formats: not read here)
+        return 0.5
 DEFAULT_TIMESTEP = 1e-4
 
 
@@ -204,19 +224,24 @@ class Fit(Experiment):
         generations = config.warmup_generations + config.finetune_generations
         evaluations = sum(config.population[j] * generations for j in config.joints)
         workers = config.workers or os.cpu_count() or 1
-        per_eval = SECONDS_PER_EVALUATION * DEFAULT_TIMESTEP / config.timestep
+        windows = [*config.walking, *config.grooming]
+        if config.cv is not None:  # one fit per fold, each on the windows plus its training bouts
+            folds = [[*windows, *[b for i, b in enumerate(config.cv.bouts) if i not in test]]
+                     for test in config.cv.test_sets()]
+        else:
+            folds = [windows]
+        motion_s = [sum(_window_seconds(w) for w in f) for f in folds]
+        per_eval = [SECONDS_PER_MOTION_SECOND * m * DEFAULT_TIMESTEP / config.timestep for m in motion_s]
         upto = "up to " if config.resume else ""  # finished joints are not rerun
-        how = (f"{upto}{evaluations:,} evaluations (population x {generations} generations per joint) at "
-               f"~{per_eval:.2g} s each on the default windows (benchmarks/bench_fit.py), over {workers} "
-               "worker(s); longer windows take proportionally longer")
+        how = (f"{upto}{evaluations:,} evaluations (population x {generations} generations per joint) of "
+               f"{max(motion_s):.2g} s of motion at ~{max(per_eval):.2g} CPU s each (measured: the foreleg refit), "
+               f"over {workers} worker(s)")
         if config.replay_fitted:  # not timed here: they are replays, not evaluations
             how += ("; then the whole-leg replays after the fit (training and held-out windows: ~3 min with the "
                     "default validation windows, 30 s of motion, on this machine)")
-        if config.cv is not None:  # one fit per fold
-            k = len(config.cv.test_sets())
-            evaluations *= k
-            how = f"{k} folds of " + how
-        return evaluations * per_eval / workers, how
+        if config.cv is not None:
+            how = f"{len(folds)} folds of " + how
+        return sum(evaluations * p for p in per_eval) / workers, how
 
     def _run(self, model, config: FitConfig, rng, outdir: Path) -> dict:
         if config.cv is not None:
