@@ -79,15 +79,22 @@ except ImportError:  # numba missing: available() is False and flycompile.sim.ac
 
 if numba is not None:
 
-    @intrinsic
-    def _as_ptr(typingctx, addr):
-        """An integer address (of a float64 array inside MjData) as a float64* (numba.carray needs a pointer)."""
-        sig = types.CPointer(types.float64)(types.intp)
+    def _pointer_cast(elem):
+        """An intrinsic: an integer address (of an array inside MjData) as an ``elem*`` (numba.carray needs one)."""
 
-        def codegen(context, builder, signature, args):
-            return builder.inttoptr(args[0], context.get_value_type(types.CPointer(types.float64)))
+        @intrinsic
+        def cast(typingctx, addr):
+            sig = types.CPointer(elem)(types.intp)
 
-        return sig, codegen
+            def codegen(context, builder, signature, args):
+                return builder.inttoptr(args[0], context.get_value_type(types.CPointer(elem)))
+
+            return sig, codegen
+
+        return cast
+
+    _as_ptr = _pointer_cast(types.float64)  # qpos, qvel, ten_length, ctrl, ... (float64)
+    _as_i32ptr = _pointer_cast(types.int32)  # a warning counter (mjWarningStat.number, int)
 
     @intrinsic
     def _call(typingctx, fn, m, d):
@@ -223,21 +230,10 @@ if numba is not None:
             for p in range(P):
                 _call(step2, mptr[p], dptr[p])
 
-
     # the kernels run_frames calls, under names of their own: numba resolves them when run_frames compiles, and a
     # profiler that wraps the public names in Python (benchmarks/profile_fit.py) must not reach inside it
     _block_kernel = run_block
     _activation_kernel = activation_ends
-
-    @intrinsic
-    def _as_i32ptr(typingctx, addr):
-        """An integer address (of an int32 inside MjData: a warning counter) as an int32*."""
-        sig = types.CPointer(types.int32)(types.intp)
-
-        def codegen(context, builder, signature, args):
-            return builder.inttoptr(args[0], context.get_value_type(types.CPointer(types.int32)))
-
-        return sig, codegen
 
     @numba.njit(cache=True)
     def run_frames(step1, step2, k0, k1, members, mptr, dptr, ten_adr, vel_adr, ctrl_adr, qpos_adr, qvel_adr,
