@@ -62,7 +62,12 @@ def compare(args) -> int:
         if x.dtype.kind in "USb":
             eq = np.array_equal(x, y)
             same &= eq
-            print(f"{k}: {'equal' if eq else 'DIFFER'}")
+            extra = ""
+            if k.endswith("_failed"):  # how many candidates failed, in each file (the failure path is exercised)
+                extra = f" ({int(np.sum(x))} and {int(np.sum(y))} of {x.size} failed)"
+            elif k.endswith("_reasons"):
+                extra = f" ({sum(1 for r in x if str(r) not in ('', 'None'))} reasons)"
+            print(f"{k}: {'equal' if eq else 'DIFFER'}{extra}")
             continue
         fin = np.isfinite(x)
         nan_same = np.array_equal(fin, np.isfinite(y))

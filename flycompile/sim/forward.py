@@ -29,8 +29,10 @@ Two implementations of the frame loop, the same operations in the same order: wi
 the compiled loop is available (:func:`flycompile.sim.steploop.available`) the whole loop runs compiled
 (:func:`flycompile.sim.steploop.run_frames`, one call per stretch of frames without a failure; the reasons
 are named here by :func:`check_state` from the same state), otherwise the Python loop below.  They give the
-same numbers to the bit (tests/sim/test_forward.py; benchmarks/fit_equivalence.py on the fit's candidates);
-the compiled one took the fit's CPU time per evaluation to 0.63–0.65× (results/fit_speed/README.md).
+same numbers to the bit as the Python loop stepping with the same compiled kernels (tests/sim/test_forward.py;
+benchmarks/fit_equivalence.py on the fit's candidates); the numpy kernels (no numba, ``FLYCOMPILE_JIT=0``)
+agree with those to round-off (tests/sim/test_steploop.py).  The compiled loop took the fit's CPU time per
+evaluation to 0.63–0.65× (results/fit_speed/README.md).
 """
 
 from __future__ import annotations
@@ -99,7 +101,7 @@ def _held_dense(plan: ExcitationPlan, x, *, axis_first: bool) -> tuple[np.ndarra
     xs = np.asarray(x, dtype=float)
     xs = xs if axis_first else np.moveaxis(xs, 1, 0)  # frames first
     n_int = len(plan.n_frame)
-    J = max(len(p) for p in plan.by_length.values())
+    J = max((len(p) for p in plan.by_length.values()), default=0)  # 0: one frame, no interval
     steps = np.zeros((n_int, J), dtype=np.int64)
     vals = np.zeros((n_int, J) + xs.shape[1:])
     for length, pieces in plan.by_length.items():
@@ -285,25 +287,39 @@ def _simulate_compiled(actuation, rows, datas, plan, E, settings, t, qa, va, ref
     B = len(datas)
     m = actuation.mjmodel
     n_q, n_v = int(m.nq), int(m.nv)
+    T = len(t)
     piece_steps, held_u = _held_dense(plan, E, axis_first=False)  # (T-1, J), (T-1, J, B, n)
     idx = np.zeros(0, dtype=np.intp)
     if applied is None:
         held_tq, a_dofs = np.zeros((len(plan.n_frame), piece_steps.shape[1], 0)), idx
     else:
-        held_tq = _held_dense(plan, applied, axis_first=True)[1]
-        a_dofs = np.ascontiguousarray(applied_dofs, dtype=np.intp)
+        a_dofs = np.ascontiguousarray(np.atleast_1d(applied_dofs), dtype=np.intp)
+        tq = np.asarray(applied, dtype=float)
+        if tq.ndim == 1:  # one value per frame for one DoF, or broadcast as the Python loop's assignment would
+            tq = tq[:, None]
+        held_tq = _held_dense(plan, np.ascontiguousarray(np.broadcast_to(tq, (T, len(a_dofs)))), axis_first=True)[1]
     if prescribed is None:
-        pq = pqd = np.zeros((len(t), 0))
+        pq = pqd = np.zeros((T, 0))
         p_q = p_v = idx
     else:
         pq, pqd, p_q, p_v = prescribed
-        pq, pqd = np.ascontiguousarray(pq, dtype=float), np.ascontiguousarray(pqd, dtype=float)
-        p_q, p_v = np.ascontiguousarray(p_q, dtype=np.intp), np.ascontiguousarray(p_v, dtype=np.intp)
+        p_q = np.ascontiguousarray(np.atleast_1d(p_q), dtype=np.intp)
+        p_v = np.ascontiguousarray(np.atleast_1d(p_v), dtype=np.intp)
+        pq = np.ascontiguousarray(np.broadcast_to(np.asarray(pq, dtype=float).reshape(T, -1), (T, len(p_q))))
+        pqd = np.ascontiguousarray(np.broadcast_to(np.asarray(pqd, dtype=float).reshape(T, -1), (T, len(p_v))))
     qa, va = np.ascontiguousarray(qa, dtype=np.intp), np.ascontiguousarray(va, dtype=np.intp)
     ref = np.ascontiguousarray(ref_q, dtype=float)
-    max_speed, max_dev = float(settings.max_speed_rad_s), float(settings.max_deviation_rad)
     n = E.shape[-1]
-    T = len(t)
+    # run_frames reads and writes MjData through raw addresses with no bounds checks: every shape and index first
+    for name, ix, size in (("qpos", qa, n_q), ("qvel", va, n_v), ("prescribed qpos", p_q, n_q),
+                           ("prescribed qvel", p_v, n_v), ("applied", a_dofs, n_v)):
+        if len(ix) and (ix.min() < 0 or ix.max() >= size):
+            raise FlycompileError(f"forward dynamics: {name} indices {ix.tolist()} outside 0..{size - 1}")
+    if ref.shape != (T, len(qa)) or len(qa) != len(va):
+        raise FlycompileError(f"forward dynamics: q_ref has shape {ref.shape}, expected {(T, len(qa))}")
+    if n != rows["act"].shape[1]:
+        raise FlycompileError(f"forward dynamics: excitations for {n} muscles, the actuation has {rows['act'].shape[1]}")
+    max_speed, max_dev = float(settings.max_speed_rad_s), float(settings.max_deviation_rad)
     bar = it if hasattr(it, "update") else None  # a tqdm bar over the frame intervals, or None
     alive = list(range(B))
     k, steps = 0, 0

@@ -25,7 +25,12 @@ cannot be found, or ``FLYCOMPILE_JIT=0`` is set (then the numpy path in :mod:`fl
 it is also the reference the tests compare against).  A MuJoCo *error* (``mju_error``, not a warning)
 inside the compiled loop cannot be turned into a Python exception there; MuJoCo raises those only for
 programming errors (e.g. a corrupt model), not for unstable simulations, which show up as warnings and
-non-finite states that the callers check after each block.
+non-finite states that the callers check after each block (:func:`run_block`) or that :func:`run_frames`
+checks after each frame.
+
+:func:`run_frames` is the whole frame loop of :func:`flycompile.sim.forward.simulate` compiled (prescribed DoFs,
+applied torques, the activation solve and the blocks of steps, the instability checks): it works on raw
+addresses with no bounds checks, so its caller checks every shape and index first.
 """
 
 from __future__ import annotations
@@ -257,8 +262,6 @@ if numba is not None:
         """
         P, n = act.shape
         D = qa.shape[0]
-        n_ten = ten_ids.max() + 1
-        n_act = act_ids.max() + 1
         kmax = ends.shape[0]
         steps = 0
         for k in range(k0, k1):
@@ -302,6 +305,7 @@ if numba is not None:
                 bad = W[0] > 0
                 spd = False
                 dev = False
+                dev_nan = False
                 for j in range(D):
                     x = Q[qa[j]]
                     v = Vq[va[j]]
@@ -309,9 +313,12 @@ if numba is not None:
                         bad = True
                     if abs(v) > max_speed:
                         spd = True
-                    if abs(x - ref_q[k + 1, j]) > max_dev:
+                    e = abs(x - ref_q[k + 1, j])
+                    if e > max_dev:
                         dev = True
-                flag[p] = bad or spd or dev
+                    elif not e == e:  # NaN (a NaN in the reference): numpy's max over the row is NaN, not > max_dev
+                        dev_nan = True
+                flag[p] = bad or spd or (dev and not dev_nan)
                 anyflag = anyflag or flag[p]
             for p in range(P):
                 if flag[p]:

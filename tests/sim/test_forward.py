@@ -163,6 +163,91 @@ def test_the_compiled_frame_loop_is_the_python_frame_loop(monkeypatch, limits):
     assert out["compiled"].instability == out["python"].instability
 
 
+def _simulate_both(monkeypatch, model, mo, E, settings, *, B=3, prescribe=(), applied=None, q_ref=None,
+                   progress=False):
+    """simulate() on the foreleg, compiled frame loop and Python frame loop: (ForwardRun, activation, force) each."""
+    from flycompile.sim.actuation import CoreActuation
+    from flycompile.sim.forward import simulate
+    from flycompile.sim.mjmodel import dof_indices, qpos_indices
+
+    mj = compile_for(model, "core", options=CompileOptions(timestep=settings.timestep))
+    names = list(model.dof_names)
+    free = [d for d in names if d not in prescribe]
+    qa_all, va_all = np.array(qpos_indices(mj, names)), np.array(dof_indices(mj, names))
+    own = [names.index(d) for d in free]
+    pre = [names.index(d) for d in prescribe]
+    out = {}
+    for mode in ("compiled", "python"):
+        with monkeypatch.context() as mp:
+            if mode == "python":
+                mp.setattr(CoreActuation, "compiled_rows", lambda self, data, members: None)
+            act = CoreActuation(model, mj, batch=B)
+            datas = [mujoco.MjData(mj) for _ in range(B)]
+            for d in datas:
+                d.qpos[qa_all] = mo.q[0]
+                d.qvel[va_all] = mo.qd[0]
+                mujoco.mj_forward(mj, d)
+            act.reset(E[:, 0])
+            prescribed = None if not pre else (mo.q[:, pre], mo.qd[:, pre], qa_all[pre], va_all[pre])
+            run = simulate(act, datas, mo.t, E, settings, qpos=qa_all[own], qvel=va_all[own],
+                           q_ref=mo.q[:, own] if q_ref is None else q_ref, applied=applied,
+                           applied_dofs=None if applied is None else va_all[pre if pre else own],
+                           prescribed=prescribed, progress=progress)
+            out[mode] = (run, act.activation.copy(), act.force.copy())
+    return out["compiled"], out["python"]
+
+
+def _same_run(a, b):
+    (ra, act_a, f_a), (rb, act_b, f_b) = a, b
+    for name in ("q", "qd", "activation", "frames"):
+        assert np.array_equal(getattr(ra, name), getattr(rb, name), equal_nan=True), name
+    assert ra.steps == rb.steps and ra.instability == rb.instability
+    assert np.array_equal(act_a, act_b) and np.array_equal(f_a, f_b)
+
+
+@pytest.mark.parametrize("case", ["prescribed+applied", "long frames", "progress stretches", "nan reserve",
+                                  "nan reference", "one frame"])
+def test_compiled_and_python_frame_loops_agree_on_every_output(monkeypatch, case):
+    """Every output of simulate (q, qd, activation, frames, steps, instabilities, the actuation's state after):
+    the compiled frame loop against the Python loop with the same kernels, edge cases included."""
+    from flycompile.sim import steploop
+
+    if not steploop.available():
+        pytest.skip("the compiled loop is not available here")
+    model = load_model(ROOT / "specs" / "drosophila" / "foreleg.yaml")
+    rng = np.random.default_rng(11)
+    T, rate, B = {"long frames": (6, 10.0, 2), "progress stretches": (130, 500.0, 2), "one frame": (1, 500.0, 2)}.get(
+        case, (40, 500.0, 3))
+    mo = _motion(model, T=T, rate=rate)
+    E = rng.uniform(0.01, 0.5, size=(B, T, len(model.muscles)))
+    E[1, T // 2:] = 1.0  # one member leaves the reference part-way
+    s = SimSettings(max_deviation_rad=0.3)
+    kw = {}
+    if case == "prescribed+applied":
+        kw = dict(prescribe=list(model.dof_names)[:3], applied=rng.normal(0, 0.3, (T, 3)))
+    elif case == "nan reserve":
+        tau = rng.normal(0, 0.2, (T, len(model.dof_names)))
+        tau[3:, 2] = np.nan  # non-finite state from frame 3 on
+        kw = dict(applied=tau)
+    elif case == "nan reference":
+        ref = mo.q.copy()
+        ref[25:, 4] = np.nan  # numpy's row max is NaN there: no deviation failure, in both loops
+        kw = dict(q_ref=ref)
+    elif case == "progress stretches":
+        kw = dict(progress=True)
+    a, b = _simulate_both(monkeypatch, model, mo, E, s, B=B, **kw)
+    _same_run(a, b)
+    run = a[0]
+    if case == "long frames":  # 1000 steps per frame: activation solved in blocks of at most 256 steps
+        assert run.steps >= 1000
+    if case == "nan reserve":
+        assert any(i is not None and i.reason == NON_FINITE for i in run.instability)
+    if case in ("prescribed+applied", "progress stretches"):  # members stop at different frames: the batch shrinks
+        assert any(i is not None for i in run.instability) and len(set(run.frames.tolist())) >= 2
+    if case == "one frame":
+        assert run.steps == 0 and np.all(run.frames == 1)
+
+
 def test_each_instability_reason_is_reported(one_group):
     model = one_group
     mo = _motion(model, T=40)
