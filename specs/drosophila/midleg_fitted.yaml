@@ -6,22 +6,22 @@ extends: midleg.yaml
 name: drosophila_midleg_fitted
 description: 'Left middle leg of Drosophila melanogaster (midleg.yaml: NeuroMechFly v2 kinematics, joint ranges estimated
   from both sides of one walking recording, the foreleg''s 15 MTUs by assumed serial homology) with muscle parameters FITTED
-  by flycompile fit (NSGA-II, paper+feasibility objectives) on 1 s of this leg''s DeepFly3D walking (walking_df3d_sixleg.npz,
-  LM). Held out, the right middle leg of the same trial (mirrored), whole leg, no reserves: R² 0.99-1.00 on six of the seven
-  DoFs, ThC pitch 0.69, static optimisation infeasible on 21 % of the frames (goal: R² >= 0.9, <= 10 %), almost all from the
-  passive joint properties (the foreleg''s, an estimate; results/fit_midleg/README.md). GOOD FOR kinematics and muscle-driven
-  replay of walking like this trial''s (with small reserves on the few infeasible frames). NOT YET GOOD FOR other behaviours
-  or flies (not validated), or for reading muscle forces as measured: every muscle parameter is an estimate (six F_max above
-  2.7x their homologue''s, bound 3x).'
+  by flycompile fit (NSGA-II, paper+feasibility objectives) on 1 s of this leg''s DeepFly3D walking aligned by left-right
+  symmetry (walking_df3d_sixleg_symmetric.npz, LM: the body yaw of 8.2 deg the template alignment leaves in the recording
+  undone, an estimate). Held out, the right middle leg of the same trial (mirrored, same alignment), whole leg, no reserves:
+  R2 >= 0.997 on every DoF, static optimisation infeasible on 25 of 496 frames (5 %; goal R2 >= 0.9, <= 10 %); on the plain
+  alignment (walking_df3d_sixleg.npz) 68 of 496 (14 %), ThC pitch 0.97 (results/fit_midleg_sym/README.md). GOOD FOR kinematics
+  and muscle-driven replay of walking like this trial''s. NOT YET GOOD FOR other behaviours or flies (validated on one trial),
+  or for reading muscle forces as measured: every muscle parameter is an estimate fitted within 0.3-3x its homologue''s F_max.'
 provenance: {kind: fitted, source: 'flycompile fit (NSGA-II, pymoo 0.6.2; SO -> FD on walking; CTr: 100 x 30 generations =
     3000 evaluations, ThC: 60 x 30 generations = 1800 evaluations, FTi: 60 x 30 generations = 1800 evaluations; seeds [1826701614,
     1367864806, 1097657231])'}
 muscles:
 - name: LMC_tergopleural_promotor_a
-  max_isometric_force: {value: 14.46122293701756, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  max_contraction_velocity: {value: 72.50253026697092, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  optimal_fiber_length: {value: 0.19546278393024324, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  tendon_slack_length: {value: 0.012012953754858485, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  max_isometric_force: {value: 21.181902955409175, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  max_contraction_velocity: {value: 93.64006100208653, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  optimal_fiber_length: {value: 0.19020293680509723, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  tendon_slack_length: {value: 0.011836413888650053, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
   path:
   - name: LMC_Miller28a_p1
     body: Thorax
@@ -31,13 +31,13 @@ muscles:
     pos: [-0.438433524, 0.124486948, -0.401981236]
   - name: LMC_Miller28a_p396
     body: LMCoxa
-    pos: [-0.0483702689185964, -0.023379478921877233, 0.020391246928182796]
+    pos: [-0.04788150274959122, -0.026296054727520453, 0.02149355915127094]
   provenance: {kind: fitted, source: flycompile fit (NSGA-II); see provenance}
 - name: LMC_tergopleural_promotor_b
-  max_isometric_force: {value: 61.385687480096976, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  max_contraction_velocity: {value: 23.214761418550875, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  optimal_fiber_length: {value: 0.35913455786050186, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  tendon_slack_length: {value: 0.026537943947229935, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  max_isometric_force: {value: 113.24744360222694, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  max_contraction_velocity: {value: 29.00622053733711, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  optimal_fiber_length: {value: 0.36006909420587396, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  tendon_slack_length: {value: 0.02895299382013089, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
   path:
   - name: LMC_Miller28b_p1
     body: Thorax
@@ -47,78 +47,78 @@ muscles:
     pos: [-0.432897039, 0.118254929, -0.389632662]
   - name: LMC_Miller28b_p396
     body: LMCoxa
-    pos: [-0.020038839574569714, -0.019043404622873468, -0.002292523925786242]
+    pos: [-0.01489186341302845, -0.019588521078269847, 0.0013718765413500006]
   provenance: {kind: fitted, source: flycompile fit (NSGA-II); see provenance}
 - name: LMC_pleural_remotor_and_abductor
-  max_isometric_force: {value: 46.73491525075014, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  max_contraction_velocity: {value: 118.159184736214, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  optimal_fiber_length: {value: 0.18953693882217745, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  tendon_slack_length: {value: 0.06957856605702101, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  max_isometric_force: {value: 46.77911981086701, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  max_contraction_velocity: {value: 69.2354944611064, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  optimal_fiber_length: {value: 0.19951021139530362, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  tendon_slack_length: {value: 0.07564269918961743, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
   path:
   - name: LMC_Miller29_p1
     body: Thorax
     pos: [-0.539263426, 0.310955335, -0.239607689]
   - name: LMC_Miller29_p296
     body: LMCoxa
-    pos: [0.0720389736099467, 0.013987171138294643, -0.004192507019815372]
+    pos: [0.07246513846698278, 0.016940205965000087, -0.0016370448759282746]
   provenance: {kind: fitted, source: flycompile fit (NSGA-II); see provenance}
 - name: LMC_pleural_promotor
-  max_isometric_force: {value: 16.109432840004665, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  max_contraction_velocity: {value: 22.445206774422388, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  optimal_fiber_length: {value: 0.08385966465704577, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  tendon_slack_length: {value: 0.027823102913262628, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  max_isometric_force: {value: 31.70392202391523, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  max_contraction_velocity: {value: 56.7417892430118, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  optimal_fiber_length: {value: 0.08785204409081047, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  tendon_slack_length: {value: 0.03711861060966868, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
   path:
   - name: LMC_Miller30_p1
     body: Thorax
     pos: [-0.458173342, 0.010075981, -0.439077215]
   - name: LMC_Miller30_p296
     body: LMCoxa
-    pos: [-0.030872139069713974, -0.02511356545725708, -0.00553774170200858]
+    pos: [-0.030968030420742487, -0.023021620931724898, -0.002812184045564276]
   provenance: {kind: fitted, source: flycompile fit (NSGA-II); see provenance}
 - name: LMC_sternal_anterior_rotator
-  max_isometric_force: {value: 72.643557330701, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  max_contraction_velocity: {value: 102.69341003077766, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  optimal_fiber_length: {value: 0.05106771946486107, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  tendon_slack_length: {value: 0.1325235532685533, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  max_isometric_force: {value: 66.27529402154154, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  max_contraction_velocity: {value: 116.60063738471396, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  optimal_fiber_length: {value: 0.0504232657916878, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  tendon_slack_length: {value: 0.13004820268022652, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
   path:
   - name: LMC_Miller31_p1
     body: Thorax
     pos: [-0.508012137, -0.101515831, -0.520654368]
   - name: LMC_Miller31_p296
     body: LMCoxa
-    pos: [-0.04591743478766706, -0.0008792110485565836, -0.035757205366138]
+    pos: [-0.047620156797739725, -0.00108645041430194, -0.028573444063951868]
   provenance: {kind: fitted, source: flycompile fit (NSGA-II); see provenance}
 - name: LMC_sternal_posterior_rotator
-  max_isometric_force: {value: 30.38574069272409, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  max_contraction_velocity: {value: 17.347529775522318, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  optimal_fiber_length: {value: 0.09277236582137724, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  tendon_slack_length: {value: 0.017702329020772026, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  max_isometric_force: {value: 34.76494244178545, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  max_contraction_velocity: {value: 14.51189497033847, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  optimal_fiber_length: {value: 0.1016756210411634, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  tendon_slack_length: {value: 0.018300334304750514, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
   path:
   - name: LMC_Miller32_p1
     body: Thorax
     pos: [-0.596424977, 0.078254927, -0.464884489]
   - name: LMC_Miller32_p296
     body: LMCoxa
-    pos: [0.047690858473513106, 0.01935936789518217, -0.025458960177950685]
+    pos: [0.05184812437856359, 0.019156424236961046, -0.02592011544552463]
   provenance: {kind: fitted, source: flycompile fit (NSGA-II); see provenance}
 - name: LMC_sternal_adductor
-  max_isometric_force: {value: 20.216820459923092, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  max_contraction_velocity: {value: 25.34835516772118, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  optimal_fiber_length: {value: 0.16954079945347825, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  tendon_slack_length: {value: 0.058489173139235705, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  max_isometric_force: {value: 25.903789591255094, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  max_contraction_velocity: {value: 32.0409884622179, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  optimal_fiber_length: {value: 0.17122200372333055, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  tendon_slack_length: {value: 0.0547471506463767, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
   path:
   - name: LMC_Miller33_p1
     body: Thorax
     pos: [-0.632055753, -0.091670373, -0.545594366]
   - name: LMC_Miller33_p296
     body: LMCoxa
-    pos: [-0.07988849625480193, -0.00972150500710037, -0.03842818112294976]
+    pos: [-0.08344491116636833, -0.01704891524303178, -0.03839621874483226]
   provenance: {kind: fitted, source: flycompile fit (NSGA-II); see provenance}
 - name: LMF_trochanter_flexor_b
-  max_isometric_force: {value: 194.60527101686446, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  max_contraction_velocity: {value: 18.778492690949864, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  optimal_fiber_length: {value: 0.08998952295240836, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  tendon_slack_length: {value: 0.07311882212464013, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  max_isometric_force: {value: 195.05532159556043, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  max_contraction_velocity: {value: 19.38770115394662, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  optimal_fiber_length: {value: 0.09916754060750144, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  tendon_slack_length: {value: 0.07035988936530982, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
   path:
   - name: lmf_thco_flexb_p1
     body: LMCoxa
@@ -128,13 +128,13 @@ muscles:
     pos: [0.007611844, -0.013190658, -0.13338899]
   - name: lmf_thco_flexb_p322
     body: LMFemur
-    pos: [-0.007121593668640593, -0.002931116057127465, -0.0275406521323109]
+    pos: [-0.007674735421918436, -0.002962790454687568, -0.026950568799883362]
   provenance: {kind: fitted, source: flycompile fit (NSGA-II); see provenance}
 - name: LMF_sterno-tergo-trochanter_extensor_a
-  max_isometric_force: {value: 277.3797847160499, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  max_contraction_velocity: {value: 97.9470273556389, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  optimal_fiber_length: {value: 0.09256551749589968, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  tendon_slack_length: {value: 0.03602870454112486, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  max_isometric_force: {value: 265.4242714211219, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  max_contraction_velocity: {value: 52.61180279542891, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  optimal_fiber_length: {value: 0.07786059292877662, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  tendon_slack_length: {value: 0.04467872452586159, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
   path:
   - name: lmf_thco_stta_p1
     body: LMCoxa
@@ -144,13 +144,13 @@ muscles:
     pos: [-0.038182338, -2.0734e-05, -0.154157185]
   - name: lmf_thco_stta_p322
     body: LMFemur
-    pos: [0.010358814929438506, -0.006215205309373308, 0.032224358214974186]
+    pos: [0.011069860662122153, -0.006220635273219956, 0.024540227520454632]
   provenance: {kind: fitted, source: flycompile fit (NSGA-II); see provenance}
 - name: LMF_sterno-tergo-trochanter_extensor_b
-  max_isometric_force: {value: 196.99263375253395, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  max_contraction_velocity: {value: 27.747340592542578, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  optimal_fiber_length: {value: 0.10686039868607977, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  tendon_slack_length: {value: 0.04668102981470708, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  max_isometric_force: {value: 196.77450363895287, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  max_contraction_velocity: {value: 16.5420157119917, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  optimal_fiber_length: {value: 0.11732470944581005, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  tendon_slack_length: {value: 0.04751577487719401, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
   path:
   - name: LMF_sterno-tergo-trochanter_extensor_b_p1
     body: LMCoxa
@@ -160,52 +160,52 @@ muscles:
     pos: [-0.042443786, -0.0245422, -0.149316333]
   - name: LMF_sterno-tergo-trochanter_extensor_b_p322
     body: LMFemur
-    pos: [0.005548046849689001, -0.015428900536743886, 0.05034837287085662]
+    pos: [-0.0009472741681562846, -0.01364439659094281, 0.05154074317423257]
   provenance: {kind: fitted, source: flycompile fit (NSGA-II); see provenance}
 - name: LMF_accesory_trochanter_flexor
-  max_isometric_force: {value: 27.137612723779515, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  max_contraction_velocity: {value: 64.21017717191606, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  optimal_fiber_length: {value: 0.04394493120837939, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  tendon_slack_length: {value: 0.08983586076711525, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  max_isometric_force: {value: 39.702581466930326, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  max_contraction_velocity: {value: 47.11940736240103, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  optimal_fiber_length: {value: 0.04632546200872228, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  tendon_slack_length: {value: 0.08670091447042921, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
   path:
   - name: LMF_roll_f_p1
     body: LMCoxa
     pos: [-0.020917239, 0.046413002, -0.085921886]
   - name: LMF_roll_f_p222
     body: LMFemur
-    pos: [-0.0011076022528699748, -0.017774246922704278, -0.02791516284918332]
+    pos: [-0.0049931853002980805, -0.0189830913755803, -0.021946783452877]
   provenance: {kind: fitted, source: flycompile fit (NSGA-II); see provenance}
 - name: LMF_trochanter_extensor
-  max_isometric_force: {value: 55.70099194898932, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  max_contraction_velocity: {value: 141.49990576072128, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  optimal_fiber_length: {value: 0.050420196016545765, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  tendon_slack_length: {value: 0.009223501957388277, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  max_isometric_force: {value: 65.0695941241454, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  max_contraction_velocity: {value: 138.67080225388128, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  optimal_fiber_length: {value: 0.05110296707023805, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  tendon_slack_length: {value: 0.009693155989617916, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
   path:
   - name: LMF_roll_e_p1
     body: LMCoxa
     pos: [-0.04165377, 0.032812853, -0.140485444]
   - name: LMF_roll_e_p222
     body: LMFemur
-    pos: [0.004371434324569421, 0.014568250945474155, 0.009141313963164255]
+    pos: [0.004086616635287085, 0.01252057748910242, 0.00981434673341728]
   provenance: {kind: fitted, source: flycompile fit (NSGA-II); see provenance}
 - name: LMF_trochanter_flexor_a
-  max_isometric_force: {value: 75.8178192734757, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  max_contraction_velocity: {value: 197.91503395886156, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  optimal_fiber_length: {value: 0.12066219643791709, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  tendon_slack_length: {value: 0.006953498734659031, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  max_isometric_force: {value: 58.210881014801835, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  max_contraction_velocity: {value: 158.95747955270534, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  optimal_fiber_length: {value: 0.11871272335544195, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  tendon_slack_length: {value: 0.007231305060637154, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
   path:
   - name: LMF_flexa_p1
     body: LMCoxa
     pos: [0.035539239, 0.014125774, -0.023196857]
   - name: LMF_flexa_p222
     body: LMFemur
-    pos: [-0.004459863281315682, -0.015673477224747292, -0.038972664893666756]
+    pos: [-0.0071748624002926035, -0.011570600244095664, -0.04457787039129991]
   provenance: {kind: fitted, source: flycompile fit (NSGA-II); see provenance}
 - name: LMTibia_flex_93434
-  max_isometric_force: {value: 100.68869778401329, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  max_contraction_velocity: {value: 69.40277146816777, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  optimal_fiber_length: {value: 0.40590921518689166, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  tendon_slack_length: {value: 0.06584684959904323, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  max_isometric_force: {value: 87.06668815041151, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  max_contraction_velocity: {value: 85.04033197732609, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  optimal_fiber_length: {value: 0.5280772255620143, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  tendon_slack_length: {value: 0.05748436253111618, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
   path:
   - name: bifemlh_r-P1
     body: LMFemur
@@ -215,13 +215,13 @@ muscles:
     pos: [0.001634713, 0.011567462, -0.764249756]
   - name: pp21995
     body: LMTibia
-    pos: [-0.00930628569031296, 0.016780598605925613, -0.010214561818741735]
+    pos: [-0.013191948733300188, 0.014029441562176833, -0.01261020062962222]
   provenance: {kind: fitted, source: flycompile fit (NSGA-II); see provenance}
 - name: LMTibia_extensor_93932
-  max_isometric_force: {value: 453.0632537654299, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  max_contraction_velocity: {value: 10.544715902117638, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  optimal_fiber_length: {value: 0.43872890508923496, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  tendon_slack_length: {value: 0.15478781489074322, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  max_isometric_force: {value: 369.9338021741049, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  max_contraction_velocity: {value: 49.275559157453465, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  optimal_fiber_length: {value: 0.4298498271252087, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  tendon_slack_length: {value: 0.1323679020096757, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
   path:
   - name: bifemlh_r-P1
     body: LMFemur
@@ -231,7 +231,7 @@ muscles:
     pos: [0.034496425, -0.001936328, -0.817714827]
   - name: pp21995
     body: LMTibia
-    pos: [0.03590258663189965, 0.002215271450715986, 0.003902369451324401]
+    pos: [0.04090722392887011, 0.004598359412568844, -0.0037521189908481787]
   provenance: {kind: fitted, source: flycompile fit (NSGA-II); see provenance}
 joints:
 - name: thorax_coxa

@@ -4,6 +4,8 @@ fly, and replay on one leg (flycompile.model.legs, the replay experiment's `leg`
 
 from __future__ import annotations
 
+import re
+
 import json
 from dataclasses import replace
 from pathlib import Path
@@ -427,5 +429,6 @@ def test_a_fitted_leg_is_its_spec_with_fitted_muscles_inside_the_fits_ranges(mod
     assert any(getattr(m, "max_isometric_force") != by_name[m.name].max_isometric_force for m in fit.muscles)
     text = FITTED[leg].read_text()
     assert "FITTED" in fit.description and "NOT YET GOOD FOR" in fit.description
-    assert f"results/fit_{FITTED[leg].stem.replace('_fitted', '')}/README.md" in fit.description
+    named = re.search(r"results/(fit_%s\w*)/README\.md" % FITTED[leg].stem.replace("_fitted", ""), fit.description)
+    assert named and (SPECS.parents[1] / "results" / named.group(1) / "README.md").is_file()
     assert "extends: " + LEGS[leg].name in text
