@@ -8,6 +8,7 @@ import numpy as np
 from flycompile.errors import FlycompileError, suggest
 from flycompile.ik.keypoints import AXES
 from flycompile.ik.settings import IKSettings
+from flycompile.model.kinematics import euler_xyz_matrix
 
 
 def kabsch(A, B) -> np.ndarray:
@@ -70,8 +71,6 @@ def segment_lengths_model(kin, model, n_check: int = 4, rng=None) -> tuple[np.nd
 
 def make_alignment(cfg: IKSettings, model, kin, landmarks, P, valid, table) -> Alignment:
     """The Alignment for a recording P (T, L, 3) read from `table`, from the config (see the module docstring)."""
-    from flycompile.model.kinematics import euler_xyz_matrix
-
     q0 = model.default_q()
     X0 = kin.positions(q0)
     origin = cfg.origin or landmarks[0]
@@ -143,16 +142,6 @@ def make_alignment(cfg: IKSettings, model, kin, landmarks, P, valid, table) -> A
 # ----------------------------------------------------------------------------- left–right symmetry of a recording
 
 
-def _rot_z(a: float) -> np.ndarray:
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
-def _rot_x(a: float) -> np.ndarray:
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
-
-
 _MIRROR_Y = np.diag([1.0, -1.0, 1.0])  # the thorax's sagittal (xz) plane in NeuroMechFly-aligned axes
 
 
@@ -195,7 +184,8 @@ def symmetry_rotation(table, pairs, keypoints, origin: str = "ThC") -> dict:
     V = {(leg, kp): mean_rel(leg, kp) for pair in pairs for leg in pair for kp in kps}
 
     def residual(p, which=None):
-        Qt = (_rot_z(p[0]) @ _rot_x(p[1] if len(p) > 1 else 0.0)).T
+        # Qᵀ = (R_z(yaw) R_x(roll))ᵀ = R_x(−roll) R_z(−yaw): body-fixed XYZ (−roll, 0, −yaw)
+        Qt = euler_xyz_matrix((-(p[1] if len(p) > 1 else 0.0), 0.0, -p[0]))
         use = pairs if which is None else [which]
         return np.concatenate([Qt @ V[(left, kp)] - _MIRROR_Y @ (Qt @ V[(right, kp)])
                                for left, right in use for kp in kps])
