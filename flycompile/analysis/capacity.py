@@ -74,7 +74,8 @@ one DoF's extreme and another's at once).  ``passive_muscle_forces=False`` drops
 it explains the frame.  On every infeasible frame the minimal-reserve LP is solved again without the joint springs'
 and dampers' torque, without the muscles' passive fibre forces, with every q̈ spike replaced by the running median
 of its ±2 neighbours (the demand less qM·(q̈ − q̈_despiked), MuJoCo's mass matrix with the armature), and with every
-force bound doubled;
+force bound doubled; and without the springs' torque alone and the dampers' alone (which passive property a
+"passive" verdict comes from);
 a DoF's ``cause_confirmed_share`` is the share of its deficit frames on which its cause's counterfactual
 (:data:`COUNTERFACTUALS`) leaves that DoF without a deficit (other DoFs may still have one), over the frames whose cause
 has one (a joint limit and "no muscle acts" have none).  Doubling F_max is a test, not a bound: the factor a frame
@@ -145,6 +146,9 @@ class DemandSplit:
     demand: np.ndarray
     sum_error: float  # max |Σ parts − inverse_dynamics().tau_net| (and |qM·q̈ − inertia − armature|)
     mass: np.ndarray = None  # (T, D, D) MuJoCo's qM (armature on the diagonal), for the q̈ counterfactual
+    # the passive part's two halves (MuJoCo's qfrc_spring and qfrc_damper), for the counterfactuals that remove one
+    spring: np.ndarray = None
+    damper: np.ndarray = None
 
     @property
     def dynamic(self) -> np.ndarray:
@@ -205,7 +209,8 @@ def demand_split(model, motion, mjmodel, *, progress=None):
     if not err <= 1e-9 * max(scale, 1.0):
         raise FlycompileError(f"capacity: the demand's parts do not sum to the inverse dynamics (error {err:.3g} "
                               f"µN·mm of {scale:.3g}); the compiled model has terms the split does not know")
-    return DemandSplit(**split, demand=demand, sum_error=err, mass=mass), inv
+    return DemandSplit(**split, demand=demand, sum_error=err, mass=mass, spring=np.array(inv.tau_spring),
+                       damper=np.array(inv.tau_damper)), inv
 
 
 def _full_mass(m, d, out) -> None:
@@ -382,7 +387,12 @@ def min_reserve(moment_arms, f_lo, f_hi, demand, scale, *, chunk: int = 250) -> 
 COUNTERFACTUALS = {"without joint passive torque": ("passive: beyond capacity", "passive: dominates"),
                    "without muscle passive forces": ("passive: muscle fibres",),
                    "with q̈ spikes replaced": ("reference: acceleration spike",),
-                   "with muscles twice as strong": ("muscles: strength", "muscles: coupling")}
+                   "with muscles twice as strong": ("muscles: strength", "muscles: coupling"),
+                   # the joint passive torque's two halves, each removed alone: which of the passive properties
+                   # (stiffness or damping) a "passive" verdict comes from.  They confirm no cause of their own
+                   # (the whole passive torque's counterfactual does).
+                   "without joint stiffness": (),
+                   "without joint damping": ()}
 
 
 def despike(qdd, spike_factor: float, half_window: int = 2) -> np.ndarray:
@@ -402,14 +412,16 @@ def counterfactuals(moment_arms, f_lo, f_hi, split: DemandSplit, scale, infeasib
                     active_coef=None, a_min=None, tol: float = 1e-6, chunk: int = 250) -> dict:
     """{counterfactual: (T, D) bool}, True where the DoF carries no deficit once the cause is removed (a frame is
     feasible when its row is all True).  The cases: the demand without the joint springs and dampers (demand +
-    passive); without the muscles' passive fibre forces (F ∈ [a_min·A, A]; needs ``active_coef`` A and ``a_min``,
+    passive), and without its spring half or its damper half alone; without the muscles' passive fibre forces (F ∈ [a_min·A, A]; needs ``active_coef`` A and ``a_min``,
     else that case is left out); with every q̈ spike (rule 2) replaced by the median of the frame's ±2 neighbours
     (:func:`despike`; demand − qM·(q̈ − q̈_despiked), qM with the armature: the spikes' inertia and armature torque
     removed, the rest of the motion kept); or with every force bound doubled (F_max × 2: a test of strength, not a
     model of it).  Computed on the `infeasible` frames only (the others are True): a check of the rules' attribution
     by removing each cause."""
     idx = np.flatnonzero(infeasible)
-    names = [k for k in COUNTERFACTUALS if k != "without muscle passive forces" or active_coef is not None]
+    halves = split.spring is not None and split.damper is not None
+    names = [k for k in COUNTERFACTUALS if (k != "without muscle passive forces" or active_coef is not None)
+             and (halves or k not in ("without joint stiffness", "without joint damping"))]
     out = {k: np.ones((len(infeasible), moment_arms.shape[2]), dtype=bool) for k in names}
     if not len(idx):
         return out
@@ -419,6 +431,9 @@ def counterfactuals(moment_arms, f_lo, f_hi, split: DemandSplit, scale, infeasib
              "with q̈ spikes replaced": (lo, hi, split.demand[idx] - np.einsum(
                  "tij,tj->ti", split.mass[idx], (qdd - despiked)[idx])),
              "with muscles twice as strong": (2.0 * lo, 2.0 * hi, split.demand[idx])}
+    if split.spring is not None and split.damper is not None:
+        cases["without joint stiffness"] = (lo, hi, split.demand[idx] + split.spring[idx])
+        cases["without joint damping"] = (lo, hi, split.demand[idx] + split.damper[idx])
     if active_coef is not None:
         A = active_coef[idx]
         cases["without muscle passive forces"] = (np.broadcast_to(a_min, A.shape[-1:]) * A, A, split.demand[idx])

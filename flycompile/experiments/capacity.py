@@ -15,8 +15,8 @@ per-DoF band, the joint-feasibility LPs and the attribution rules).  In short, f
   s·τ_net is achievable), and each DoF's reserve when it is the only one given one;
 * the **cause** of each deficit (reference: joint limit, acceleration spike; muscles: no muscle acts; passive:
   muscle fibres, beyond capacity, dominates; muscles: strength, coupling), and per DoF the verdict over the motion;
-* **counterfactuals**: whether each infeasible frame becomes feasible without the joint passive torque, without
-  the muscles' passive forces, with its q̈ spikes replaced by their neighbours, or with muscles twice as strong
+* **counterfactuals**: whether each infeasible frame becomes feasible without the joint passive torque (and
+  without its stiffness half or its damping half alone), without the muscles' passive forces, with its q̈ spikes replaced by their neighbours, or with muscles twice as strong
   (a check of the attribution, not a proposed change).
 
 Reference: Özdil, Ning et al. 2025 (the leg model, its static optimisation and Fig. 3–4).
@@ -287,7 +287,9 @@ def _write_csv(path: Path, res) -> None:
 _CF_COLUMNS = {"without joint passive torque": "feasible_without_joint_passive",
                "without muscle passive forces": "feasible_without_muscle_passive",
                "with q̈ spikes replaced": "feasible_with_qdd_despiked",
-               "with muscles twice as strong": "feasible_with_strength_x2"}
+               "with muscles twice as strong": "feasible_with_strength_x2",
+               "without joint stiffness": "feasible_without_joint_stiffness",
+               "without joint damping": "feasible_without_joint_damping"}
 
 
 def _cf_column(name: str) -> str:

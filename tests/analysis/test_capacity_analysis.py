@@ -139,6 +139,28 @@ def test_weak_muscles_make_frames_infeasible_for_strength(leg):
     assert worst["main_cause"] == "muscles: strength" and worst["frames_outside_own_band"] > 0
 
 
+def test_the_passive_counterfactuals_remove_the_springs_and_the_dampers_apart(leg):
+    """The passive part splits into its spring and damper halves; with no damping, removing the stiffness alone is
+    removing the whole passive torque and removing the damping changes nothing (and the other way round)."""
+    from flycompile.model.passive import override_passive
+    from flycompile.sim.actuation import compile_for
+
+    model, mj, mo = leg
+    split, _ = demand_split(model, mo, mj)
+    scale = np.abs(split.passive).max()
+    assert np.abs(split.spring).max() > 1e-3 * scale and np.abs(split.damper).max() > 1e-3 * scale
+    assert np.abs(split.spring + split.damper - split.passive).max() <= 1e-12 * scale
+    for kept, gone, settings in (("stiffness", "damping", {"damping": 0.0, "stiffness": 4.0}),
+                                 ("damping", "stiffness", {"damping": 0.2, "stiffness": 0.0})):
+        m = override_passive(model, **settings)
+        res = analyse(m, mo, compile_for(m, "core"))
+        assert (~res.feasibility.feasible).sum() >= 5, kept  # ten times the bundled value breaks some frames
+        cf = res.counterfactual
+        assert np.array_equal(cf[f"without joint {kept}"], cf["without joint passive torque"]), kept
+        assert np.array_equal(cf[f"without joint {gone}"].all(axis=1), res.feasibility.feasible), kept
+        assert not np.array_equal(cf[f"without joint {kept}"].all(axis=1), res.feasibility.feasible), kept
+
+
 def test_an_acceleration_spike_is_blamed_on_the_reference(leg):
     model, mj, mo = leg
     res0 = analyse(model, mo, mj)
