@@ -137,7 +137,7 @@ class InverseKinematics(Experiment):
         res = solve_ik(model, config, rng=rng)
         summary = write_results(model, config, res, outdir)
         if config.video:
-            summary["video"] = ik_video(model, res, outdir / "ik.mp4", config.video)
+            summary["video"] = ik_video(model, res, outdir / "ik.mp4", config.video, progress=config.progress)
         return summary
 
     def _checks(self, summary: dict, config) -> list[Check]:
@@ -196,7 +196,7 @@ def solve_ik(model, config: IKConfig | dict, *, rng=None, kin=None) -> IKResult:
     return _solve.solve_ik(model, cfg, rng=rng, kin=kin, progress=cfg.progress)
 
 
-def ik_video(model, res: IKResult, path: Path, setting) -> dict:
+def ik_video(model, res: IKResult, path: Path, setting, *, progress: bool = True) -> dict:
     """MP4 of the solved frames with the aligned keypoints (the IK targets) as reference spheres."""
     from flycompile.viz.video import video_settings, write_video
 
@@ -204,7 +204,7 @@ def ik_video(model, res: IKResult, path: Path, setting) -> dict:
     if not keep.any():
         raise FlycompileError("ik: video: no frame was solved")
     return write_video(path, model, res.t[keep], res.q[keep], reference_points=res.targets[keep],
-                       point_labels=res.landmarks, settings=video_settings(setting, reference="keypoints"),
+                       point_labels=res.landmarks, settings=video_settings(setting, reference="keypoints", progress=progress),
                        title=f"{model.name}: IK of {Path(res.config.keypoints).name}")
 
 

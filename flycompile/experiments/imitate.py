@@ -268,7 +268,8 @@ def rollout(model, cfg: ImitateConfig, outdir: Path, checkpoint: Path) -> dict:
         from flycompile.viz.video import video_settings, write_video
 
         video = write_video(outdir / "rollout.mp4", model, tr["t"], tr["q"], activation=tr["activation"],
-                            reference_q=tr["q_ref"], settings=video_settings(cfg.video, reference="ghost"),
+                            reference_q=tr["q_ref"],
+                            settings=video_settings(cfg.video, reference="ghost", progress=cfg.progress),
                             title=f"{model.name}: policy {Path(checkpoint).name}")
         files.append(outdir / "rollout.mp4")
     r = tr["reward"][1:]

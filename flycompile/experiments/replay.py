@@ -370,7 +370,8 @@ class Replay(Experiment):
             summary, (mo, legs, outs) = replay_fly.run_fly(model, config, outdir, load_reference=load_reference,
                                                            write_outputs=write_outputs)
             if config.video:
-                summary["video"] = replay_fly.fly_video(model, mo, legs, outs, outdir / "replay.mp4", config.video)
+                summary["video"] = replay_fly.fly_video(model, mo, legs, outs, outdir / "replay.mp4", config.video,
+                                                         progress=config.progress)
             return summary
         mo = load_reference(model, config)
         if not mo.mask.all():
@@ -386,7 +387,7 @@ class Replay(Experiment):
         if "forward_dynamics" in summary:
             summary["forward_dynamics"]["timestep_s"] = config.timestep
         if config.video:
-            summary["video"] = replay_video(model, out, outdir / "replay.mp4", config.video)
+            summary["video"] = replay_video(model, out, outdir / "replay.mp4", config.video, progress=config.progress)
         return summary
 
     def _checks(self, summary: dict, config: ReplayConfig) -> list[Check]:
@@ -480,12 +481,12 @@ class Replay(Experiment):
         return Headline("replay: tracking per DoF (forward dynamics vs reference)", columns, rows, lines, notes)
 
 
-def replay_video(model, out: ReplayOutput, path: Path, setting) -> dict:
+def replay_video(model, out: ReplayOutput, path: Path, setting, *, progress: bool = True) -> dict:
     """MP4 of the forward simulation (FD activations) with the reference as a ghost; or of the reference with the
     SO activations when there was no forward dynamics."""
     from flycompile.viz.video import video_settings, write_video
 
-    s = video_settings(setting, reference="ghost")
+    s = video_settings(setting, reference="ghost", progress=progress)
     mo, fwd = out.motion, out.forward
     if fwd is not None:
         K = len(fwd.t)

@@ -213,13 +213,13 @@ def run_fly(model, config, outdir: Path, *, load_reference, write_outputs) -> tu
     return summary, (mo, legs, outs)
 
 
-def fly_video(model, mo, legs: dict, outs: dict, path: Path, setting) -> dict:
+def fly_video(model, mo, legs: dict, outs: dict, path: Path, setting, *, progress: bool = True) -> dict:
     """MP4 of the whole fly: each leg's forward simulation (FD activations) with the reference as a ghost; a leg
     whose forward dynamics stopped early holds its last simulated pose (without forward dynamics: the reference
     with the SO activations)."""
     from flycompile.viz.video import video_settings, write_video
 
-    s = video_settings(setting, reference="ghost")
+    s = video_settings(setting, reference="ghost", progress=progress)
     dofs, muscles = list(model.dof_names), list(model.muscle_names)
     fwd = {lab: o.forward for lab, o in outs.items()}
     if all(f is not None for f in fwd.values()):

@@ -61,14 +61,18 @@ VIDEO_DESCRIPTION = ("write an MP4 of the result (true, or settings such as {\"s
                      "\"reference\": \"beside\"}; see flycompile.viz.video.VideoSettings)")
 
 
-def video_settings(value, *, reference: str = "ghost") -> Optional[VideoSettings]:
-    """None for ``False``; the settings (with the experiment's default `reference` filled in) otherwise."""
+def video_settings(value, *, reference: str = "ghost", progress: bool = True) -> Optional[VideoSettings]:
+    """None for ``False``; the settings (with the experiment's default `reference` filled in) otherwise.
+    ``progress=False`` (the experiment's own ``progress`` setting) turns the video's bar off too, unless the video's
+    settings ask for it themselves."""
     if value is None or value is False:
         return None
     s = VideoSettings() if value is True else value if isinstance(value, VideoSettings) else \
         VideoSettings.model_validate(value)
     if s.reference is None:
         s = s.model_copy(update={"reference": reference})
+    if not progress and "progress" not in s.model_fields_set:
+        s = s.model_copy(update={"progress": False})
     return s
 
 

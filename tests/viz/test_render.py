@@ -214,6 +214,17 @@ def test_frame_plan():
         frame_plan(np.zeros(3), speed=1, fps=30)
 
 
+def test_the_experiments_progress_setting_reaches_the_video_bar():
+    from flycompile.viz.video import video_settings
+
+    assert video_settings(True).progress is True
+    assert video_settings(True, progress=False).progress is False  # --set progress=false: no bar at all
+    assert video_settings({"fps": 10}, progress=False).progress is False
+    assert video_settings({"progress": True}, progress=False).progress is True  # the video's own setting wins
+    assert video_settings({"progress": False}).progress is False
+    assert video_settings(False, progress=False) is None
+
+
 def test_video_frames_are_not_blank_and_move(tmp_path, foreleg):
     from flycompile.motion.formats import load_motion
     from flycompile.viz.video import VideoSettings, write_video
@@ -232,12 +243,13 @@ def test_video_frames_are_not_blank_and_move(tmp_path, foreleg):
     assert not any(p.name.startswith(".") for p in tmp_path.iterdir())  # no temporary file left
 
 
-def test_replay_video_and_report(tmp_path, foreleg):
+def test_replay_video_and_report(tmp_path, foreleg, capsys):
     from flycompile.experiments.replay import Replay
 
     cfg = {"motion": str(WALKING), "frames": [0, 12], "reserves": 1.0, "progress": False, "plots": False,
-           "video": {"max_frames": 3, "width": 160, "height": 120, "progress": False}}
+           "video": {"max_frames": 3, "width": 160, "height": 120}}
     res = Replay().run(foreleg, config=cfg, outdir=tmp_path)
+    assert "frame/s" not in capsys.readouterr().err  # progress=false: the video's bar is off too
     v = res.summary["video"]
     assert v["file"] == "replay.mp4" and v["frames"] == 3
     _, frames = read_video(tmp_path / "replay.mp4")
