@@ -11,9 +11,14 @@ A window is ``PATH`` (the whole motion) or ``PATH:START`` (from START s to the e
 leg (``walking_df3d_sixleg.npz@RM`` on midleg.yaml: the right middle leg, mirrored; the fit's ``motion_leg``).  Default: the fit's default held-out windows
 (:data:`flycompile.fit.settings.HELDOUT_DEFAULTS`).
 
+``--reserves-on Trochanter_yaw Trochanter_roll`` gives the DoFs whose names contain one of these a reserve actuator
+(1 µN·mm optimal torque, ``--reserve-torque``) and no others: whether the muscles drive the rest of the leg when
+those DoFs are taken off them (the table's "reserve share" column: Σ|τ_reserve| / the total; the fit's own
+validation never has reserves).
+
 Run:  python benchmarks/heldout_replay.py specs/drosophila/foreleg_fitted.yaml \\
         --motions data/motions/grooming_bout2.npz data/motions/grooming_bout3.npz data/motions/grooming_bout1.npz \\
-        [--armature 5e-5] [--timestep 1e-4] [--markdown table.md] [--json figures.json]
+        [--armature 5e-5] [--timestep 1e-4] [--reserves-on NAME ...] [--markdown table.md] [--json figures.json]
 """
 
 from __future__ import annotations
@@ -51,6 +56,9 @@ def main(argv=None) -> int:
     ap.add_argument("--armature", type=float, default=None, help="override every DoF's armature, g*mm^2 (default: "
                     "the spec's; the bundled fitted spec restates the armature it was fitted with)")
     ap.add_argument("--timestep", type=float, default=1e-4, help="physics timestep, s (the fit's default 1e-4)")
+    ap.add_argument("--reserves-on", nargs="+", default=None, metavar="NAME",
+                    help="give a reserve actuator to every DoF whose name contains one of these (default: none)")
+    ap.add_argument("--reserve-torque", type=float, default=1.0, help="the reserves' optimal torque, uN*mm")
     ap.add_argument("--markdown", type=Path, help="also write the table to this file")
     ap.add_argument("--json", type=Path, help="also write every figure to this file")
     ap.add_argument("--no-progress", action="store_true")
@@ -69,12 +77,18 @@ def main(argv=None) -> int:
         check_motions(wins, what="--motions")
         model = override_passive(load_model(args.spec), armature=args.armature)
         sim = SimSettings(timestep=args.timestep)
+        reserves = None
+        if args.reserves_on:
+            reserves = {d: args.reserve_torque for d in model.dof_names if any(s in d for s in args.reserves_on)}
+            if not reserves:
+                raise FlycompileError(f"--reserves-on {' '.join(args.reserves_on)}: no DoF of {model.name} has "
+                                      f"such a name (its DoFs: {', '.join(model.dof_names)})")
         rows, record = [], {"spec": str(args.spec), "armature": args.armature, "timestep_s": args.timestep,
-                            "windows": {}}
+                            "reserves": reserves, "windows": {}}
         for w in wins:
             t0 = time.perf_counter()
             mo = load_heldout(model, w)
-            f = heldout_figures(heldout_replay(model, mo, sim, progress=not args.no_progress))
+            f = heldout_figures(heldout_replay(model, mo, sim, progress=not args.no_progress, reserves=reserves))
             name = w.name()
             print(f"  {name}: {f['frames']} frames, mean R² (moving) {f['mean_r2_moving']}, SO infeasible "
                   f"{f['so_infeasible_frames']}, {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
@@ -83,7 +97,7 @@ def main(argv=None) -> int:
     except FlycompileError as e:
         print(f"error: {e}", file=sys.stderr)
         return 1
-    table = markdown_table(rows)
+    table = markdown_table(rows, reserves=bool(reserves))
     print(table)
     if args.markdown:
         atomic_write_text(args.markdown, table)

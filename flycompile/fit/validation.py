@@ -126,12 +126,16 @@ def load_heldout(model, w):
     return load_window(model, Window.of(w))
 
 
-def heldout_replay(model, motion, sim, *, progress: bool = False):
+def heldout_replay(model, motion, sim, *, progress: bool = False, reserves: Optional[dict] = None):
     """The whole-leg replay of `motion` by `model` with no reserve actuators, at simulation settings `sim` (a
-    :class:`~flycompile.sim.settings.SimSettings`); a :class:`~flycompile.sim.replay.ReplayOutput`."""
+    :class:`~flycompile.sim.settings.SimSettings`); a :class:`~flycompile.sim.replay.ReplayOutput`.
+
+    ``reserves`` ({DoF: optimal torque, µN·mm}, replay's setting) gives some DoFs a reserve actuator: an analysis
+    of which DoFs the muscles fail on (``benchmarks/heldout_replay.py --reserves-on``), never the fit's validation,
+    which has none."""
     from flycompile.sim.replay import ReplaySettings, replay
 
-    return replay(model, motion, ReplaySettings(**dict(sim), reserves=None), progress=progress)
+    return replay(model, motion, ReplaySettings(**dict(sim), reserves=reserves or None), progress=progress)
 
 
 def _share(num: np.ndarray, den: np.ndarray) -> Optional[float]:
@@ -180,14 +184,16 @@ def _short(dof: str) -> str:
     return dof.removeprefix("joint_")
 
 
-def markdown_table(rows) -> str:
+def markdown_table(rows, *, reserves: bool = False) -> str:
     """A markdown table of held-out figures, one row per window: `rows` = [(name, :func:`heldout_figures`)].
 
     Per DoF its R² (a DoF that moves ≤ 5° in the window is marked "still": its R² is not meaningful), then the
-    mean and minimum R² over the moving DoFs, the SO-infeasible frames and the unmet torque share."""
+    mean and minimum R² over the moving DoFs, the SO-infeasible frames and the unmet torque share (and, with
+    ``reserves``, the reserves' share of the torque)."""
     rows = list(rows)
     dofs = list(dict.fromkeys(d for _, f in rows for d in f["per_dof"]))
-    head = ["window", *map(_short, dofs), "mean R² (moving)", "min R² (moving)", "SO infeasible", "unmet torque"]
+    head = ["window", *map(_short, dofs), "mean R² (moving)", "min R² (moving)", "SO infeasible", "unmet torque",
+            *(["reserve share"] if reserves else [])]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for name, f in rows:
         cells = [name]
@@ -206,6 +212,9 @@ def markdown_table(rows) -> str:
         cells.append(f"{f['so_infeasible_frames']} / {f['frames']} ({100 * f['so_infeasible_share']:.0f} %)")
         u = f["unmet_torque_share"]
         cells.append("—" if u is None else f"{100 * u:.1f} %")
+        if reserves:
+            r = f.get("reserve_share")
+            cells.append("—" if r is None else f"{100 * r:.1f} %")
         if f.get("instability"):
             cells[0] += f" (FD unstable at {f['instability'].get('time_s')} s)"
         lines.append("| " + " | ".join(cells) + " |")

@@ -102,6 +102,31 @@ def test_the_benchmark_gives_the_fits_held_out_figures(fit, tmp_path):
     assert bench["unmet_torque_share"] == pytest.approx(ours["unmet_torque_share"], rel=1e-6)
 
 
+def test_the_benchmark_can_take_some_dofs_off_the_muscles(fit, tmp_path, capsys):
+    """--reserves-on gives only the named DoFs a reserve: they carry torque, no other DoF does, and no frame is left
+    with more unmet torque than without them; a name no DoF has is exit 1 naming the DoFs."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("heldout_replay", ROOT / "benchmarks" / "heldout_replay.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    base, out = tmp_path / "base.json", tmp_path / "reserves.json"
+    win = f"{GROOM}:0.03:0.03"
+    assert mod.main([str(fit / "foreleg_fitted.yaml"), "--motions", win, "--json", str(base), "--no-progress"]) == 0
+    assert mod.main([str(fit / "foreleg_fitted.yaml"), "--motions", win, "--json", str(out), "--no-progress",
+                     "--reserves-on", "Trochanter_yaw", "Trochanter_roll", "--reserve-torque", "100"]) == 0
+    rec = json.loads(out.read_text())
+    assert sorted(rec["reserves"]) == ["joint_LFTrochanter_roll", "joint_LFTrochanter_yaw"]
+    w, w0 = next(iter(rec["windows"].values())), next(iter(json.loads(base.read_text())["windows"].values()))
+    assert w["reserve_share"] > 0 and w0["reserve_share"] is None
+    assert "reserve share" in capsys.readouterr().out
+    assert w["so_infeasible_frames"] <= w0["so_infeasible_frames"]
+    assert w["unmet_torque_share"] <= w0["unmet_torque_share"] + 1e-12
+    assert mod.main([str(fit / "foreleg_fitted.yaml"), "--motions", win, "--reserves-on", "Wing_flap"]) == 1
+    err = capsys.readouterr().err
+    assert "--reserves-on Wing_flap" in err and "joint_LFTibia_pitch" in err and "Traceback" not in err
+
+
 def test_a_changed_validation_list_is_allowed_on_resume(fit, tmp_path, capsys):
     d = tmp_path / "out"
     shutil.copytree(fit, d)
