@@ -78,6 +78,8 @@ def main(argv=None) -> int:
         model = override_passive(load_model(args.spec), armature=args.armature)
         sim = SimSettings(timestep=args.timestep)
         reserves = None
+        if not args.reserve_torque > 0:
+            raise FlycompileError(f"--reserve-torque must be > 0 uN*mm, got {args.reserve_torque}")
         if args.reserves_on:
             reserves = {d: args.reserve_torque for d in model.dof_names if any(s in d for s in args.reserves_on)}
             if not reserves:

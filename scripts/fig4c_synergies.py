@@ -303,6 +303,18 @@ def frames_csv(runs: Runs, model, folder: Path, motion: Path, mode: str) -> Path
 # ----------------------------------------------------------------------------- output
 
 
+def _with_int_k(record: dict) -> dict:
+    """A record read back from fig4c.json with its VAF keys as the ints k the tables and the plot look up (JSON
+    writes them as strings: a merged record would otherwise print "–" and plot at the wrong k)."""
+    for s in record.get("settings", {}).values():
+        for b in s.get("behaviours", {}).values():
+            b["vaf"] = {int(k): v for k, v in b["vaf"].items()}
+    for r in record.get("investigation") or []:
+        for b in r.get("behaviours", {}).values():
+            b["vaf"] = {int(k): v for k, v in b["vaf"].items()}
+    return record
+
+
 def pct(v):
     return "–" if v is None else f"{100 * v:.1f}"
 
@@ -414,8 +426,8 @@ def main(argv=None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     runs = Runs(out / "runs", args.reuse)
     json_path = out / "fig4c.json"
-    record = json.loads(json_path.read_text()) if json_path.is_file() and set(settings) != {"paper", "bundled"} \
-        else {}
+    record = _with_int_k(json.loads(json_path.read_text())) \
+        if json_path.is_file() and set(settings) != {"paper", "bundled"} else {}
     record.setdefault("settings", {})
     record.update(paper=PAPER_CLAIM, k_max=K_MAX, seed=args.seed,
                   motions={k: {"path": rel(v), "sha256": sha256(v)} for k, v in motions.items()},

@@ -412,8 +412,9 @@ def counterfactuals(moment_arms, f_lo, f_hi, split: DemandSplit, scale, infeasib
                     active_coef=None, a_min=None, tol: float = 1e-6, chunk: int = 250) -> dict:
     """{counterfactual: (T, D) bool}, True where the DoF carries no deficit once the cause is removed (a frame is
     feasible when its row is all True).  The cases: the demand without the joint springs and dampers (demand +
-    passive), and without its spring half or its damper half alone; without the muscles' passive fibre forces (F ∈ [a_min·A, A]; needs ``active_coef`` A and ``a_min``,
-    else that case is left out); with every q̈ spike (rule 2) replaced by the median of the frame's ±2 neighbours
+    passive), and without its spring half or its damper half alone (demand + spring, demand + damper); without the
+    muscles' passive fibre forces (F ∈ [a_min·A, A]; needs ``active_coef`` A and ``a_min``, else that case is left
+    out); with every q̈ spike (rule 2) replaced by the median of the frame's ±2 neighbours
     (:func:`despike`; demand − qM·(q̈ − q̈_despiked), qM with the armature: the spikes' inertia and armature torque
     removed, the rest of the motion kept); or with every force bound doubled (F_max × 2: a test of strength, not a
     model of it).  Computed on the `infeasible` frames only (the others are True): a check of the rules' attribution

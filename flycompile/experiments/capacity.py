@@ -16,8 +16,9 @@ per-DoF band, the joint-feasibility LPs and the attribution rules).  In short, f
 * the **cause** of each deficit (reference: joint limit, acceleration spike; muscles: no muscle acts; passive:
   muscle fibres, beyond capacity, dominates; muscles: strength, coupling), and per DoF the verdict over the motion;
 * **counterfactuals**: whether each infeasible frame becomes feasible without the joint passive torque (and
-  without its stiffness half or its damping half alone), without the muscles' passive forces, with its q̈ spikes replaced by their neighbours, or with muscles twice as strong
-  (a check of the attribution, not a proposed change).
+  without its stiffness half or its damping half alone), without the muscles' passive forces, with its q̈ spikes
+  replaced by their neighbours, or with muscles twice as strong (a check of the attribution, not a proposed
+  change).
 
 Reference: Özdil, Ning et al. 2025 (the leg model, its static optimisation and Fig. 3–4).
 

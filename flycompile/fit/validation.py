@@ -127,8 +127,8 @@ def load_heldout(model, w):
 
 
 def heldout_replay(model, motion, sim, *, progress: bool = False, reserves: Optional[dict] = None):
-    """The whole-leg replay of `motion` by `model` with no reserve actuators, at simulation settings `sim` (a
-    :class:`~flycompile.sim.settings.SimSettings`); a :class:`~flycompile.sim.replay.ReplayOutput`.
+    """The whole-leg replay of `motion` by `model` (no reserve actuators unless ``reserves``), at simulation settings
+    `sim` (a :class:`~flycompile.sim.settings.SimSettings`); a :class:`~flycompile.sim.replay.ReplayOutput`.
 
     ``reserves`` ({DoF: optimal torque, µN·mm}, replay's setting) gives some DoFs a reserve actuator: an analysis
     of which DoFs the muscles fail on (``benchmarks/heldout_replay.py --reserves-on``), never the fit's validation,
@@ -160,7 +160,8 @@ def heldout_figures(out) -> dict:
             rng = float(np.degrees(np.ptp(mo.q[good, j]))) if good.any() else None
         per_dof[d] = {"range_deg": rng, "moving": bool(rng is not None and rng > MOVING_RANGE_DEG),
                       "r2": m.get("r2"), "rmse_deg": m.get("rmse_deg"), "rmse_over_range": m.get("rmse_over_range"),
-                      "unmet_share": _share(unmet[:, j], total[:, j])}
+                      "unmet_share": _share(unmet[:, j], total[:, j]),
+                      "reserve_share": _share(res[:, j], total[:, j]) if np.any(so.reserve_torque) else None}
     moving = [d for d, v in per_dof.items() if v["moving"]]
     r2 = [per_dof[d]["r2"] for d in moving if per_dof[d]["r2"] is not None]
     rr = [per_dof[d]["rmse_over_range"] for d in moving if per_dof[d]["rmse_over_range"] is not None]
@@ -212,9 +213,9 @@ def markdown_table(rows, *, reserves: bool = False) -> str:
         cells.append(f"{f['so_infeasible_frames']} / {f['frames']} ({100 * f['so_infeasible_share']:.0f} %)")
         u = f["unmet_torque_share"]
         cells.append("—" if u is None else f"{100 * u:.1f} %")
-        if reserves:
+        if reserves:  # reserves given but never used: 0 (SO leaves reserve_torque all zero)
             r = f.get("reserve_share")
-            cells.append("—" if r is None else f"{100 * r:.1f} %")
+            cells.append(f"{100 * (r or 0.0):.1f} %")
         if f.get("instability"):
             cells[0] += f" (FD unstable at {f['instability'].get('time_s')} s)"
         lines.append("| " + " | ".join(cells) + " |")

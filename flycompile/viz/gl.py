@@ -22,6 +22,7 @@ reported and which OS packages provide one.
 from __future__ import annotations
 
 import ctypes.util
+import gc
 import os
 import sys
 import threading
@@ -92,7 +93,29 @@ def _try(name: str, width: int, height: int):
     except Exception as e:  # noqa: BLE001 - every failure of a backend is reported, not raised
         _forget_pyopengl(platform_we_set=not had_platform)
         msg = str(e).strip().splitlines()[0] if str(e).strip() else ""
+        _free_quietly(e)
         return None, f"{type(e).__name__}: {msg}"[:300]
+
+
+def _free_quietly(e: BaseException) -> None:
+    """Free, now, the half-built context a failed backend leaves in `e`'s traceback, with the AttributeError of
+    MuJoCo's ``GLContext.__del__`` silenced (it assumes ``__init__`` finished: ``self._context``).  Otherwise that
+    object dies later and prints "Exception ignored ... Traceback" beside the clear message the failure gets."""
+    previous = sys.unraisablehook
+
+    def hook(unraisable):
+        if not (isinstance(unraisable.exc_value, AttributeError)
+                and getattr(unraisable.object, "__qualname__", "").endswith("GLContext.__del__")):
+            previous(unraisable)
+
+    sys.unraisablehook = hook
+    try:
+        while e is not None:
+            e.__traceback__ = None  # the traceback's frames hold the half-built object
+            e = e.__context__
+        gc.collect()
+    finally:
+        sys.unraisablehook = previous
 
 
 _NEEDS = {"egl": "apt install libegl1 libgl1-mesa-dri libegl-mesa0",

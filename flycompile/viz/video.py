@@ -53,7 +53,8 @@ class VideoSettings(BaseModel):
     joint_axes: bool = Field(default=False, description="draw the joint axes")
     antialias: bool = Field(default=False, description="4x multisampling (about 3x slower with software OpenGL)")
     quality: int = Field(default=7, ge=1, le=10, description="H.264 quality (imageio-ffmpeg scale, 10 = best)")
-    progress: bool = Field(default=True, description="show a progress bar while rendering (stderr)")
+    progress: Optional[bool] = Field(default=None, description="show a progress bar while rendering (stderr); null: "
+                                     "as the experiment's own `progress` setting (on when the video is written alone)")
 
 
 VideoSetting = Union[bool, VideoSettings]
@@ -63,16 +64,16 @@ VIDEO_DESCRIPTION = ("write an MP4 of the result (true, or settings such as {\"s
 
 def video_settings(value, *, reference: str = "ghost", progress: bool = True) -> Optional[VideoSettings]:
     """None for ``False``; the settings (with the experiment's default `reference` filled in) otherwise.
-    ``progress=False`` (the experiment's own ``progress`` setting) turns the video's bar off too, unless the video's
-    settings ask for it themselves."""
+    A video ``progress`` left at null follows ``progress`` (the experiment's own setting); true or false in the
+    video's settings wins (a null survives ``--print-config`` → ``--config``, which an unset field would not)."""
     if value is None or value is False:
         return None
     s = VideoSettings() if value is True else value if isinstance(value, VideoSettings) else \
         VideoSettings.model_validate(value)
     if s.reference is None:
         s = s.model_copy(update={"reference": reference})
-    if not progress and "progress" not in s.model_fields_set:
-        s = s.model_copy(update={"progress": False})
+    if s.progress is None:
+        s = s.model_copy(update={"progress": bool(progress)})
     return s
 
 
@@ -177,7 +178,7 @@ def write_video(path, model, t, q, *, activation=None, reference_q=None, referen
         with atomic_path(path, suffix=".tmp.mp4") as tmp:  # flycompile.io: renamed into place on success
             gen = _writer(tmp, s.width * panels, s.height, fps, s.quality)
             it = idx
-            if s.progress:
+            if s.progress is None or s.progress:  # null outside an experiment: on
                 from tqdm import tqdm
 
                 it = tqdm(idx, desc=f"video {path.name}", unit="frame", leave=False)

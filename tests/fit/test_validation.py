@@ -119,12 +119,17 @@ def test_the_benchmark_can_take_some_dofs_off_the_muscles(fit, tmp_path, capsys)
     assert sorted(rec["reserves"]) == ["joint_LFTrochanter_roll", "joint_LFTrochanter_yaw"]
     w, w0 = next(iter(rec["windows"].values())), next(iter(json.loads(base.read_text())["windows"].values()))
     assert w["reserve_share"] > 0 and w0["reserve_share"] is None
+    for d, v in w["per_dof"].items():  # the reserves' torque is on the named DoFs only
+        assert (v["reserve_share"] > 0) == (d in rec["reserves"]), d
     assert "reserve share" in capsys.readouterr().out
     assert w["so_infeasible_frames"] <= w0["so_infeasible_frames"]
     assert w["unmet_torque_share"] <= w0["unmet_torque_share"] + 1e-12
     assert mod.main([str(fit / "foreleg_fitted.yaml"), "--motions", win, "--reserves-on", "Wing_flap"]) == 1
     err = capsys.readouterr().err
     assert "--reserves-on Wing_flap" in err and "joint_LFTibia_pitch" in err and "Traceback" not in err
+    assert mod.main([str(fit / "foreleg_fitted.yaml"), "--motions", win, "--reserves-on", "Tibia",
+                     "--reserve-torque", "0"]) == 1
+    assert "--reserve-torque" in capsys.readouterr().err
 
 
 def test_a_changed_validation_list_is_allowed_on_resume(fit, tmp_path, capsys):

@@ -67,6 +67,11 @@ def test_settings_side_by_side_and_the_refit_merged(script, motions, tmp_path, c
     rec2 = json.loads((out / "fig4c.json").read_text())
     assert list(rec2["settings"]) == ["paper", "bundled", "refit"]
     assert rec2["settings"]["paper"] == rec["settings"]["paper"]
+    # the merged table and plot read the earlier settings' VAF too (read back from JSON, keys are strings there)
+    md = (out / "fig4c.md").read_text()
+    paper_row = next(r for r in md.splitlines() if r.startswith("| paper | walking |"))
+    assert "–" not in paper_row
+    assert f"{100 * paper['behaviours']['walking']['vaf']['1']:.1f}" in paper_row
     # the same spec as 'bundled', the same settings: the same activations, so the same VAF
     for label, b in rec2["settings"]["refit"]["behaviours"].items():
         assert b["vaf"] == pytest.approx(bundled["behaviours"][label]["vaf"], abs=1e-9)

@@ -223,6 +223,11 @@ def test_the_experiments_progress_setting_reaches_the_video_bar():
     assert video_settings({"progress": True}, progress=False).progress is True  # the video's own setting wins
     assert video_settings({"progress": False}).progress is False
     assert video_settings(False, progress=False) is None
+    # a saved configuration (--print-config writes every field) read back keeps following the experiment
+    from flycompile.viz.video import VideoSettings
+
+    saved = VideoSettings.model_validate(VideoSettings.model_validate({"fps": 10}).model_dump())
+    assert video_settings(saved, progress=False).progress is False and video_settings(saved).progress is True
 
 
 def test_video_frames_are_not_blank_and_move(tmp_path, foreleg):
