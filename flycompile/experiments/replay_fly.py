@@ -165,6 +165,25 @@ def _union_bad(motion, rows):
     return np.isin(rows, np.asarray(sorted(bad), dtype=int))
 
 
+def check_fly_reserves(model, config) -> None:
+    """``reserves`` as {DoF: torque} names the whole fly's DoFs (every leg's): each must be one of them."""
+    from flycompile.errors import suggest
+
+    if isinstance(config.reserves, dict):
+        for k in config.reserves:
+            if k not in model.dof_names:
+                raise FlycompileError("reserves: " + suggest(k, model.dof_names, "DoF"))
+
+
+def leg_config(config, sub):
+    """The replay settings of one leg: ``reserves`` as {DoF: torque} keeps the leg's own DoFs (none left: no
+    reserves on that leg); one torque for every DoF applies to every leg as it is."""
+    if not isinstance(config.reserves, dict):
+        return config
+    own = {k: v for k, v in config.reserves.items() if k in sub.dof_names}
+    return config.model_copy(update={"reserves": own or None})
+
+
 def run_fly(model, config, outdir: Path, *, load_reference, write_outputs) -> tuple[dict, object]:
     """Every leg of `model` (armature applied) replayed leg by leg into ``outdir``; returns (summary, the outputs
     per leg) for the video.  ``load_reference``/``write_outputs``: the one-leg replay's (flycompile.experiments
@@ -176,6 +195,7 @@ def run_fly(model, config, outdir: Path, *, load_reference, write_outputs) -> tu
     labels = leg_labels(model)
     legs = {lab: select_leg(model, sel) for lab, sel in labels.items()}
     check_fly_motion(model, config, legs)
+    check_fly_reserves(model, config)
     mo = load_reference(model, config)  # the whole fly's motion, in the model's DoF order
     coupling = structural_independence(model, legs)
     per_leg, outs, seconds = {}, {}, {}
@@ -187,7 +207,7 @@ def run_fly(model, config, outdir: Path, *, load_reference, write_outputs) -> tu
         t1 = time.perf_counter()
         own = leg_mask(mo, lab)
         lm = leg_motion(mo, sub.dof_names, own)
-        out = replay(sub, lm, config, progress=config.progress)
+        out = replay(sub, lm, leg_config(config, sub), progress=config.progress)
         d = outdir / LEGS_DIR / lab
         d.mkdir(parents=True, exist_ok=True)
         s = write_outputs(d, sub, out, plots=config.plots)

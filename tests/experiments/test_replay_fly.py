@@ -104,6 +104,23 @@ def test_a_motion_missing_a_leg_is_an_exit_1_error_naming_its_dofs(fly, tmp_path
     assert not (tmp_path / "out" / "summary.json").exists()
 
 
+def test_reserves_by_dof_name_reach_each_leg(fly, tmp_path, capsys):
+    """--set reserves={DoF: torque} with the fly's DoF names: each leg gets its own (the CTr yaw and roll of every
+    leg here), a leg with none in the mapping gets none, and a name no leg has is exit 1 naming it."""
+    ctr = {f"joint_{leg}Trochanter_{d}": 1.0 for leg in LEGS if leg != "RH" for d in ("yaw", "roll")}
+    res = Replay().run(fly, config=dict(SHORT, motion=str(SIXLEG), reserves=ctr), outdir=tmp_path / "ctr")
+    for leg in LEGS:
+        used = {d for d, v in (res.summary["legs"][leg]["static_optimization"]["reserves"] or {}).items()
+                if v["frames_used"] > 0}
+        named = {d for d in ctr if d.startswith(f"joint_{leg}")}
+        assert used <= named, leg  # no reserve on a DoF the mapping leaves out
+        assert bool(used) == (leg != "RH"), leg  # the CTr of every named leg needs some here; RH has none
+    rc = main(["run", "replay", str(FLY), "--set", f"motion={SIXLEG}", "--set", "progress=false", "--set",
+               'reserves={"joint_LMTrochanter_yawn": 1.0}', "-o", str(tmp_path / "bad")])
+    err = capsys.readouterr().err
+    assert rc == 1 and "joint_LMTrochanter_yawn" in err and "joint_LMTrochanter_yaw" in err and "Traceback" not in err
+
+
 def test_one_leg_replay_is_unchanged_by_leg_all(fly, tmp_path):
     """leg=RF still replays one leg into the folder itself (no legs/ subfolder, no per-leg section), and gives the
     RF leg's numbers of the six-leg replay."""
