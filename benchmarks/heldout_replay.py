@@ -1,4 +1,5 @@
-"""Held-out replay table of a spec: whole-leg replay without reserves on motions or windows, as a markdown table.
+"""Held-out replay table of a spec: whole-leg replay (no reserves unless --reserves-on) on motions or windows, as a
+markdown table.
 
 For each window: per DoF R² of forward dynamics against the reference (a DoF that moves ≤ 5° in the window is
 marked "still"), the mean and minimum R² over the moving DoFs, the frames static optimisation could not meet and
@@ -7,8 +8,9 @@ fit's held-out validation's own (:mod:`flycompile.fit.validation`), so the numbe
 ``summary.json`` → ``validation``.
 
 A window is ``PATH`` (the whole motion) or ``PATH:START`` (from START s to the end) or ``PATH:START:DURATION``
-(seconds from the motion's first frame); ``PATH@LEG...`` reads leg LEG's columns of a multi-leg motion as the spec's
-leg (``walking_df3d_sixleg.npz@RM`` on midleg.yaml: the right middle leg, mirrored; the fit's ``motion_leg``).  Default: the fit's default held-out windows
+(seconds from the motion's first frame); ``PATH@LEG...`` reads leg LEG's columns of a multi-leg motion as its
+contralateral leg's, the spec's (``walking_df3d_sixleg.npz@RM`` on midleg.yaml: the right middle leg, mirrored; the
+fit's ``motion_leg``, whose ``leg`` defaults so); a LEG the motion does not have is an error.  Default: the fit's default held-out windows
 (:data:`flycompile.fit.settings.HELDOUT_DEFAULTS`).
 
 ``--reserves-on Trochanter_yaw Trochanter_roll`` gives the DoFs whose names contain one of these a reserve actuator
@@ -44,21 +46,27 @@ def window(text: str):
         raise argparse.ArgumentTypeError(f"{text!r}: give PATH, PATH:START or PATH:START:DURATION (seconds)") from None
     if len(parts) > 3:
         raise argparse.ArgumentTypeError(f"{text!r}: give PATH, PATH:START or PATH:START:DURATION (seconds)")
-    path, _, leg = parts[0].partition("@")  # PATH@RM: the right middle leg's columns read as the spec's leg
-    return ValidationWindow(motion=path, start_s=start, duration_s=duration, motion_leg=leg or None)
+    from flycompile.paths import resolve_input
+
+    path, _, leg = parts[0].partition("@")  # PATH@RM: the right middle leg's columns read as its contralateral's
+    # a bundled name (data/motions/...) is found from any folder, as `flycompile run` finds it
+    return ValidationWindow(motion=str(resolve_input(path)), start_s=start, duration_s=duration,
+                            motion_leg=leg or None)
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("spec", type=Path)
     ap.add_argument("--motions", nargs="+", type=window, default=None,
-                    help="windows PATH[:START[:DURATION]] (default: the fit's default held-out windows)")
+                    help="windows PATH[@LEG][:START[:DURATION]] (@LEG: that leg's columns of a multi-leg motion, "
+                    "read as its contralateral leg; default: the fit's default held-out windows)")
     ap.add_argument("--armature", type=float, default=None, help="override every DoF's armature, g*mm^2 (default: "
                     "the spec's; the bundled fitted spec restates the armature it was fitted with)")
     ap.add_argument("--timestep", type=float, default=1e-4, help="physics timestep, s (the fit's default 1e-4)")
     ap.add_argument("--reserves-on", nargs="+", default=None, metavar="NAME",
                     help="give a reserve actuator to every DoF whose name contains one of these (default: none)")
-    ap.add_argument("--reserve-torque", type=float, default=1.0, help="the reserves' optimal torque, uN*mm")
+    ap.add_argument("--reserve-torque", type=float, default=1.0, help="the reserves' optimal torque, uN*mm "
+                    "(default 1.0)")
     ap.add_argument("--markdown", type=Path, help="also write the table to this file")
     ap.add_argument("--json", type=Path, help="also write every figure to this file")
     ap.add_argument("--no-progress", action="store_true")

@@ -47,8 +47,10 @@ def check_motions(windows, *, what: str = "validation", model=None) -> None:
     not after the fit."""
     missing = [w.motion for w in windows if not Path(w.motion).is_file()]
     if missing:
-        raise FlycompileError(f"fit: setting '{what}': no such motion file{'s' if len(missing) > 1 else ''}: "
-                              + ", ".join(missing) + f" (give the {what} windows that exist, e.g. --set "
+        files = f"no such motion file{'s' if len(missing) > 1 else ''}: " + ", ".join(missing)
+        if what.startswith("--"):  # a script's option, not a fit setting
+            raise FlycompileError(f"{what}: {files}")
+        raise FlycompileError(f"fit: setting '{what}': {files} (give the {what} windows that exist, e.g. --set "
                               f"'{what}=[{{\"motion\": \"data/motions/grooming_bout2.npz\"}}]', or --set {what}=[] "
                               "for none)")
     for w in windows if model is not None else ():

@@ -139,13 +139,18 @@ class Motion:
         angles drive the left leg's model as they are); `dst` alone (or equal to `src`): that leg's own columns.  The other columns (other legs) are left out; the mask is
         kept (a multi-leg motion's mask may also flag the other legs' bad samples)."""
         names = list(self.dof_names)
+        if src and not any(src in n for n in names):  # a leg the motion does not have (a typo): never a silent no-op
+            raise MotionError(f"{what or self.source}: the motion has no leg {src!r} (no DoF name contains it); its "
+                              f"DoFs: {', '.join(self.dof_names)}")
         if src and dst and src != dst:  # only `src`'s columns: the motion may also have `dst`'s own
             names = [n.replace(src, dst, 1) if src in n else None for n in names]
         absent = [d for d in dof_names if d not in names]
         if absent:
             how = f" with the leg {src!r} read as {dst!r}" if src and dst and src != dst else ""
-            raise MotionError(f"{what or self.source}: the motion{how} has no data for DoF(s) {', '.join(absent)}; "
-                              f"its DoFs: {', '.join(self.dof_names)}")
+            hint = (f" (to read {src!r} as another leg, name that leg: the window's `leg`)" if src and dst
+                    and src != dst else "")
+            raise MotionError(f"{what or self.source}: the motion{how} has no data for DoF(s) {', '.join(absent)}"
+                              f"{hint}; its DoFs: {', '.join(self.dof_names)}")
         order = [names.index(d) for d in dof_names]
         how = ({"renamed": {"from": src, "to": dst}} if src and dst and src != dst else
                {"selected_leg": dst} if dst else {"selected_dofs": len(order)})

@@ -3,7 +3,7 @@
 # Do not edit by hand; rerun the fit.
 # Fitted with every DoF's armature set to 5e-05 g*mm^2 (restated under joints).
 extends: foreleg.yaml
-name: drosophila_foreleg_fitted
+name: drosophila_foreleg_refit
 description: 'Left foreleg of Drosophila melanogaster with 7 DoFs (thorax-coxa 3, coxa-trochanter 3, femur-tibia 1) and 15
   muscle-tendon units: the paper''s OpenSim model (Özdil, Ning et al. 2025, FlyMimic), Thorax and left foreleg only. Muscle
   parameters fitted (flycompile fit).'

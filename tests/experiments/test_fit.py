@@ -271,6 +271,21 @@ def test_the_fitted_model_in_memory_is_the_fitted_spec(model, tmp_path, armature
     config = FitConfig.model_validate(_cfg(armature=armature, mirror={"plane": "xy", "rename": [["LF", "LX"]]}))
     _, right, _ = _write_specs(model, run_model, config, results, tmp_path / "m", [1])
     assert load_model(right).dof_names[0] == "joint_LXCoxa_yaw"
+    assert load_model(spec).name == f"{model.name}_fitted" and load_model(right).name == f"{model.name}_fitted_right"
+    # a fitted spec written under another name gets a model name of its own (not the default fit's)
+    config = FitConfig.model_validate(_cfg(armature=armature, fitted_spec=str(tmp_path / "r" / "foreleg_refit.yaml")))
+    spec2, right2, fitted2 = _write_specs(model, run_model, config, results, tmp_path / "r", [1])
+    assert fitted2.name == load_model(spec2).name == f"{model.name}_refit"
+    assert load_model(right2).name == f"{model.name}_refit_right"
+
+
+def test_fitted_names():
+    from flycompile.experiments.fit import fitted_name
+
+    assert fitted_name("drosophila_foreleg", "foreleg", "foreleg_fitted") == "drosophila_foreleg_fitted"
+    assert fitted_name("drosophila_foreleg", "foreleg", "foreleg") == "drosophila_foreleg_fitted"
+    assert fitted_name("drosophila_foreleg", "foreleg", "foreleg_refit") == "drosophila_foreleg_refit"
+    assert fitted_name("drosophila_hindleg", "hindleg", "both_sides") == "drosophila_hindleg_both_sides"
 
 
 def test_fit_machinery_lives_in_the_fit_package_and_the_core_check_once():

@@ -296,8 +296,16 @@ def test_a_window_reads_its_legs_columns_of_a_six_leg_motion():
         np.testing.assert_array_equal(own.q[:, j], raw.column(d)[a:a + own.n_frames])
         np.testing.assert_array_equal(other.q[:, j], raw.column(d.replace("LM", "RM"))[a:a + own.n_frames])
     assert not np.allclose(own.q, other.q)  # the two sides walk differently
-    with pytest.raises(MotionError, match="no data for DoF"):
+    with pytest.raises(MotionError, match="has no leg 'XX'"):
         load_window(model, Window(str(SIXLEG), 0.0, None, "XX", "LM"))
+    # a leg the motion lacks, with no `leg`: refused too, not read silently as the model's own columns
+    with pytest.raises(MotionError, match="has no leg 'XX'"):
+        load_window(model, Window.of(ValidationWindow(motion=str(SIXLEG), motion_leg="XX")))
+    # a leg whose contralateral is not the model's: the error says how to name the leg it is read as
+    with pytest.raises(MotionError, match="read as 'RF'.*the window's `leg`"):
+        load_window(model, Window.of(ValidationWindow(motion=str(SIXLEG), motion_leg="LF")))
+    lf = load_window(model, Window.of(ValidationWindow(motion=str(SIXLEG), motion_leg="LF", leg="LM")))
+    np.testing.assert_array_equal(lf.q[:, 0], raw.column("joint_LFCoxa_yaw")[:lf.n_frames])
 
 
 def test_a_fit_of_the_middle_leg_validates_on_the_right_middle_leg(tmp_path, capsys):
@@ -329,5 +337,5 @@ def test_a_held_out_leg_the_motion_lacks_is_refused_before_the_fit(tmp_path, cap
                *_sets(walking=[{"motion": str(SIXLEG), "duration_s": 0.03}], grooming=[], validate_front=False,
                       validation=[{"motion": str(SIXLEG), "motion_leg": "RX", "label": "RX"}])])
     err = capsys.readouterr().err
-    assert rc == 1 and "setting 'validation': window RX" in err and "no data for DoF" in err
+    assert rc == 1 and "setting 'validation': window RX" in err and "has no leg 'RX'" in err
     assert not (d / "checkpoints").exists()  # refused before any generation
