@@ -84,7 +84,8 @@ class Result:
             head = (f"{self.name}: finished in {self.seconds:.2f} s, but the answer is not usable" if self.failed_hard
                     else f"{self.name}: done in {self.seconds:.2f} s, with warnings") + f"; results in {self.outdir}"
         lines = [head] + ([headline_text(self.headline)] if self.headline is not None else [])
-        lines += [f"  {'FAILED' if c.hard else 'warning'}: {c.name}: {c.text}" for c in failed]
+        # a check's name is what it expects ("jointly feasible on every frame"): say that it was not met
+        lines += [f"  {'FAILED' if c.hard else 'warning'}: {c.name} (not met): {c.text}" for c in failed]
         return "\n".join(lines)
 
 

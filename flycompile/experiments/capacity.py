@@ -210,7 +210,11 @@ class Capacity(Experiment):
                  "of the DoF's deficit frames whose cause has a counterfactual, the share on which the DoF's deficit "
                  "vanishes when that cause is removed (joint passive torque removed, muscle passive forces removed, q̈ "
                  "spikes replaced, or muscles twice as strong); a low share means the rule points at the largest part "
-                 "of the demand, but removing it alone does not remove the deficit."]
+                 "of the demand, but removing it alone does not remove the deficit. 'Without joint stiffness' and "
+                 "'without joint damping' remove one half of the joint passive torque each (they need not add up to "
+                 "the whole's count) and confirm no cause of their own. In capacity.csv the feasible_* columns are "
+                 "per DoF (1: that DoF has no deficit under the counterfactual); a frame counts as made feasible when "
+                 "every DoF's row of it is 1. 'worst deficit' is signed: the direction of the missing torque."]
         return Headline("capacity: muscle capacity against the inverse-dynamics demand, per DoF", cols, rows, lines,
                         notes)
 

@@ -177,7 +177,7 @@ def test_synergy_on_all_zero_activations_is_not_usable(tmp_path, capsys):
     code = main(["run", "synergy", str(spec), "--set", f'inputs={{"z": "{csv}"}}', "--set", "k_max=2",
                  "--set", "plots=false", "--set", "report=false", "-o", str(tmp_path / "s")])
     printed = capsys.readouterr().out
-    assert code == EXIT_CHECK_FAILED and "FAILED: z: activations not all zero" in printed
+    assert code == EXIT_CHECK_FAILED and "FAILED: z: activations not all zero (not met)" in printed
     assert "k=1" in printed and "k=2" in printed  # the headline, printed before the checks
     assert printed.index("k=1") < printed.index("FAILED")
 
