@@ -100,7 +100,8 @@ def main(argv=None) -> int:
             mo = load_heldout(model, w)
             f = heldout_figures(heldout_replay(model, mo, sim, progress=not args.no_progress, reserves=reserves))
             name = w.name()
-            print(f"  {name}: {f['frames']} frames, mean R² (moving) {f['mean_r2_moving']}, SO infeasible "
+            print(f"  {name}: {f['frames']} frames, mean R² (moving) "
+                  f"{'—' if f['mean_r2_moving'] is None else format(f['mean_r2_moving'], '.3f')}, SO infeasible "
                   f"{f['so_infeasible_frames']}, {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
             rows.append((name, f))
             record["windows"][name] = {"window": w.model_dump(), **f}
