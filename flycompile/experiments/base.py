@@ -55,8 +55,10 @@ class Check:
     hard: bool = False
 
     def as_dict(self) -> dict:
+        # the words are written for a failure (why it is not met): a passed check's figure and threshold say it all,
+        # and its text would read as a failure in summary.json (the report shows it only for failed checks too)
         return {"name": self.name, "passed": bool(self.passed), "hard": bool(self.hard), "figure": self.figure,
-                "threshold": self.threshold, "text": self.text}
+                "threshold": self.threshold, "text": None if self.passed else self.text}
 
 
 @dataclass

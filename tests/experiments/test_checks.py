@@ -81,7 +81,7 @@ def test_the_cli_prints_the_verdict_and_exits_4_on_a_failed_hard_check(tmp_path,
     printed = capsys.readouterr().out
     checks = json.loads((out / "summary.json").read_text())["checks"]
     assert checks == [{"name": "figure is two", "passed": not hard_fail, "hard": True, "figure": 1.0,
-                       "threshold": 2.0, "text": "the figure is 1, not 2"}]
+                       "threshold": 2.0, "text": "the figure is 1, not 2" if hard_fail else None}]
     assert ("FAILED: figure is two (not met): the figure is 1, not 2" in printed) == hard_fail
 
 
