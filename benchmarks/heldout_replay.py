@@ -82,7 +82,7 @@ def main(argv=None) -> int:
 
     wins = list(args.motions or HELDOUT_DEFAULTS)
     try:
-        check_motions(wins, what="--motions")
+        check_motions(wins, what="--motions", fit_setting=False)
         model = override_passive(load_model(args.spec), armature=args.armature)
         sim = SimSettings(timestep=args.timestep)
         reserves = None

@@ -306,11 +306,8 @@ def frames_csv(runs: Runs, model, folder: Path, motion: Path, mode: str) -> Path
 def _with_int_k(record: dict) -> dict:
     """A record read back from fig4c.json with its VAF keys as the ints k the tables and the plot look up (JSON
     writes them as strings: a merged record would otherwise print "–" and plot at the wrong k)."""
-    for s in record.get("settings", {}).values():
+    for s in [*record.get("settings", {}).values(), *(record.get("investigation") or [])]:
         for b in s.get("behaviours", {}).values():
-            b["vaf"] = {int(k): v for k, v in b["vaf"].items()}
-    for r in record.get("investigation") or []:
-        for b in r.get("behaviours", {}).values():
             b["vaf"] = {int(k): v for k, v in b["vaf"].items()}
     return record
 

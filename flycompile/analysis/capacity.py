@@ -421,8 +421,9 @@ def counterfactuals(moment_arms, f_lo, f_hi, split: DemandSplit, scale, infeasib
     by removing each cause."""
     idx = np.flatnonzero(infeasible)
     halves = split.spring is not None and split.damper is not None
-    names = [k for k in COUNTERFACTUALS if (k != "without muscle passive forces" or active_coef is not None)
-             and (halves or k not in ("without joint stiffness", "without joint damping"))]
+    absent = ({"without muscle passive forces"} if active_coef is None else set()) | (
+        set() if halves else {"without joint stiffness", "without joint damping"})
+    names = [k for k in COUNTERFACTUALS if k not in absent]
     out = {k: np.ones((len(infeasible), moment_arms.shape[2]), dtype=bool) for k in names}
     if not len(idx):
         return out
@@ -432,7 +433,7 @@ def counterfactuals(moment_arms, f_lo, f_hi, split: DemandSplit, scale, infeasib
              "with q̈ spikes replaced": (lo, hi, split.demand[idx] - np.einsum(
                  "tij,tj->ti", split.mass[idx], (qdd - despiked)[idx])),
              "with muscles twice as strong": (2.0 * lo, 2.0 * hi, split.demand[idx])}
-    if split.spring is not None and split.damper is not None:
+    if halves:
         cases["without joint stiffness"] = (lo, hi, split.demand[idx] + split.spring[idx])
         cases["without joint damping"] = (lo, hi, split.demand[idx] + split.damper[idx])
     if active_coef is not None:

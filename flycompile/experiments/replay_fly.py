@@ -166,13 +166,11 @@ def _union_bad(motion, rows):
 
 
 def check_fly_reserves(model, config) -> None:
-    """``reserves`` as {DoF: torque} names the whole fly's DoFs (every leg's): each must be one of them."""
-    from flycompile.errors import suggest
+    """``reserves`` as {DoF: torque} names the whole fly's DoFs (every leg's): checked against them, as static
+    optimisation checks a leg's, before any leg runs."""
+    from flycompile.sim.static_opt import reserve_vector
 
-    if isinstance(config.reserves, dict):
-        for k in config.reserves:
-            if k not in model.dof_names:
-                raise FlycompileError("reserves: " + suggest(k, model.dof_names, "DoF"))
+    reserve_vector(config.reserves, list(model.dof_names))
 
 
 def leg_config(config, sub):

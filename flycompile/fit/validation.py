@@ -41,14 +41,14 @@ MOVING_RANGE_DEG = 5.0
 _EPS = 1e-9  # s: window bounds are frame times; a window starting where another ends does not overlap it
 
 
-def check_motions(windows, *, what: str = "validation", model=None) -> None:
+def check_motions(windows, *, what: str = "validation", model=None, fit_setting: bool = True) -> None:
     """A FlycompileError naming every held-out motion file that does not exist, and with `model`, the first window
     that does not read as the model's motion (e.g. a `motion_leg` the file does not have): before any work is done,
     not after the fit."""
     missing = [w.motion for w in windows if not Path(w.motion).is_file()]
     if missing:
         files = f"no such motion file{'s' if len(missing) > 1 else ''}: " + ", ".join(missing)
-        if what.startswith("--"):  # a script's option, not a fit setting
+        if not fit_setting:  # `what` is a script's option (benchmarks/heldout_replay.py --motions)
             raise FlycompileError(f"{what}: {files}")
         raise FlycompileError(f"fit: setting '{what}': {files} (give the {what} windows that exist, e.g. --set "
                               f"'{what}=[{{\"motion\": \"data/motions/grooming_bout2.npz\"}}]', or --set {what}=[] "
@@ -153,6 +153,7 @@ def heldout_figures(out) -> dict:
     metrics = out.metrics or {}
     unmet, mus, res = np.abs(so.residual_torque), np.abs(so.muscle_torque), np.abs(so.reserve_torque)
     total = mus + res + unmet
+    has_reserves = bool(np.any(so.reserve_torque))
     per_dof = {}
     for j, d in enumerate(dofs):
         m = metrics.get(d) or {}
@@ -163,7 +164,7 @@ def heldout_figures(out) -> dict:
         per_dof[d] = {"range_deg": rng, "moving": bool(rng is not None and rng > MOVING_RANGE_DEG),
                       "r2": m.get("r2"), "rmse_deg": m.get("rmse_deg"), "rmse_over_range": m.get("rmse_over_range"),
                       "unmet_share": _share(unmet[:, j], total[:, j]),
-                      "reserve_share": _share(res[:, j], total[:, j]) if np.any(so.reserve_torque) else None}
+                      "reserve_share": _share(res[:, j], total[:, j]) if has_reserves else None}
     moving = [d for d, v in per_dof.items() if v["moving"]]
     r2 = [per_dof[d]["r2"] for d in moving if per_dof[d]["r2"] is not None]
     rr = [per_dof[d]["rmse_over_range"] for d in moving if per_dof[d]["rmse_over_range"] is not None]
@@ -178,7 +179,7 @@ def heldout_figures(out) -> dict:
         "mean_rmse_over_range_moving": float(np.mean(rr)) if rr else None,
         "so_infeasible_frames": int(inf), "so_infeasible_share": inf / n if n else None,
         "unmet_torque_share": _share(unmet, total),
-        "reserve_share": _share(res, total) if np.any(so.reserve_torque) else None,
+        "reserve_share": _share(res, total) if has_reserves else None,
         "per_dof": per_dof,
     }
 

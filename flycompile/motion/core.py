@@ -142,17 +142,17 @@ class Motion:
         if src and not any(src in n for n in names):  # a leg the motion does not have (a typo): never a silent no-op
             raise MotionError(f"{what or self.source}: the motion has no leg {src!r} (no DoF name contains it); its "
                               f"DoFs: {', '.join(self.dof_names)}")
-        if src and dst and src != dst:  # only `src`'s columns: the motion may also have `dst`'s own
+        renaming = bool(src and dst and src != dst)
+        if renaming:  # only `src`'s columns: the motion may also have `dst`'s own
             names = [n.replace(src, dst, 1) if src in n else None for n in names]
         absent = [d for d in dof_names if d not in names]
         if absent:
-            how = f" with the leg {src!r} read as {dst!r}" if src and dst and src != dst else ""
-            hint = (f" (to read {src!r} as another leg, name that leg: the window's `leg`)" if src and dst
-                    and src != dst else "")
+            how = f" with the leg {src!r} read as {dst!r}" if renaming else ""
+            hint = f" (to read {src!r} as another leg, name that leg: the window's `leg`)" if renaming else ""
             raise MotionError(f"{what or self.source}: the motion{how} has no data for DoF(s) {', '.join(absent)}"
                               f"{hint}; its DoFs: {', '.join(self.dof_names)}")
         order = [names.index(d) for d in dof_names]
-        how = ({"renamed": {"from": src, "to": dst}} if src and dst and src != dst else
+        how = ({"renamed": {"from": src, "to": dst}} if renaming else
                {"selected_leg": dst} if dst else {"selected_dofs": len(order)})
         return Motion(t=self.t, q=self.q[:, order], qd=self.qd[:, order], qdd=self.qdd[:, order], mask=self.mask,
                       dof_names=tuple(dof_names), source=self.source, provenance={**self.provenance, **how})

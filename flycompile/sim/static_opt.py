@@ -111,7 +111,9 @@ class StaticOptResult:
                 for j, d in enumerate(self.dof_names)}
 
 
-def _reserve_vector(reserves, dof_names) -> Optional[np.ndarray]:
+def reserve_vector(reserves, dof_names) -> Optional[np.ndarray]:
+    """Each DoF's reserve optimal torque (0: none) from replay's ``reserves`` setting (None, one torque for every DoF,
+    or {DoF: torque}); None without reserves.  A name not in `dof_names` or a torque ≤ 0 is a FlycompileError."""
     if reserves is None or reserves is False:
         return None
     if isinstance(reserves, (int, float)):
@@ -182,7 +184,7 @@ def static_optimization(model, motion, inv, geometry: Optional[MuscleGeometry] =
     scale = np.where(cap > 0, 1.0 / np.where(cap > 0, cap, 1.0), 1.0)
     Gs = G * scale[None, :, None]
     bs = rhs * scale[None, :]
-    Rres = _reserve_vector(reserves, dofs)
+    Rres = reserve_vector(reserves, dofs)
     res_dofs = np.flatnonzero(Rres > 0) if Rres is not None else np.array([], dtype=int)
     nres = len(res_dofs)
     C = None

@@ -178,7 +178,7 @@ def write_video(path, model, t, q, *, activation=None, reference_q=None, referen
         with atomic_path(path, suffix=".tmp.mp4") as tmp:  # flycompile.io: renamed into place on success
             gen = _writer(tmp, s.width * panels, s.height, fps, s.quality)
             it = idx
-            if s.progress is None or s.progress:  # null outside an experiment: on
+            if s.progress is not False:  # null (written outside an experiment): on
                 from tqdm import tqdm
 
                 it = tqdm(idx, desc=f"video {path.name}", unit="frame", leave=False)
