@@ -8,7 +8,7 @@
 # and their muscles are the foreleg's transferred by homology, unfitted (their descriptions say what that means).
 flycompile: 1
 name: drosophila_fly
-description: "Drosophila melanogaster, six legs on the thorax (42 DoFs, 15 + 15 + 15 MTUs per side): the paper's foreleg and the middle and hind legs by homology (estimates: their kinematics are NeuroMechFly's, their muscles the foreleg's 15 transferred, unfitted, not yet fit for muscle-driven studies; fly_fitted.yaml has the fitted legs), right legs mirrored."
+description: "Drosophila melanogaster, six legs on the thorax (38 DoFs, 15 + 15 + 15 MTUs per side): the paper's foreleg and the middle and hind legs by homology (estimates: their kinematics are NeuroMechFly's, their muscles the foreleg's 15 transferred, unfitted, not yet fit for muscle-driven studies; fly_fitted.yaml has the fitted legs), right legs mirrored."
 units: {length: mm, mass: g, time: s, angle: rad, force: uN}
 gravity: [0.0, -9806.65, 0.0]
 credits: "Composed from foreleg.yaml, midleg.yaml and hindleg.yaml (see their credits and NOTICE)."

@@ -95,10 +95,13 @@ def mirrored_keypoints(src: Path, right: str, left: str, out: Path) -> Path:
     return out
 
 
-def ik_config(leg: str, keypoints: Path) -> dict:
+def ik_config(leg: str, keypoints: Path, dofs) -> dict:
+    """The IK settings for `leg` of a model with DoFs `dofs` (a leg without a CTr yaw or roll, make_legs.LOCKED,
+    has no bound or lock on them)."""
+    has = lambda k: f"joint_{leg}{k}" in dofs  # noqa: E731
     return dict(IK, keypoints=str(keypoints), leg=leg, bounds="model",
-                bounds_deg={f"joint_{leg}{k}": v for k, v in BRANCH_DEG.items()},
-                lock={f"joint_{leg}Trochanter_yaw": 0.0}, plot=False, progress=False)
+                bounds_deg={f"joint_{leg}{k}": v for k, v in BRANCH_DEG.items() if has(k)},
+                lock={f"joint_{leg}Trochanter_yaw": 0.0} if has("Trochanter_yaw") else {}, plot=False, progress=False)
 
 
 def solve(model, leg: str, side: str, recording: Path = WALKING) -> Angles:
@@ -109,7 +112,7 @@ def solve(model, leg: str, side: str, recording: Path = WALKING) -> Angles:
     require(recording, "the walking recording")
     with tempfile.TemporaryDirectory() as tmp:
         src = recording if side == "L" else mirrored_keypoints(recording, "R" + leg[1], leg, Path(tmp) / "mirrored.csv")
-        res = solve_ik(model, ik_config(leg, src), rng=np.random.default_rng(SEED))
+        res = solve_ik(model, ik_config(leg, src, model.dof_names), rng=np.random.default_rng(SEED))
     good = res["selected"] & res["valid"]
     E = res["errors_mm"][good]
     fitted = [k for k, n in enumerate(res["landmarks"]) if n in res["fitted"] and n != "ThC"]
@@ -163,7 +166,7 @@ def solve_right_on_mirrored(model_right, leg: str, recording: Path = WALKING, fr
     from flycompile.experiments.ik import solve_ik
 
     right = "R" + leg[1]
-    cfg = ik_config(right, recording)
+    cfg = ik_config(right, recording, model_right.dof_names)
     if frames is not None:
         cfg["frames"] = [list(frames)]
     res = solve_ik(model_right, cfg, rng=np.random.default_rng(SEED))

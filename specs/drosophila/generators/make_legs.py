@@ -129,13 +129,34 @@ HOMOLOGUES = {"LM": FORELEG_MTUS, "LH": FORELEG_MTUS}
 # needs a reason here (make_legs.py stops otherwise), written into the spec's description and muscle comments.  The
 # reasons are what the model shows (the muscles' own checks below them in the YAML), not anatomy.
 UNCOVERED_REASON = {
-    ("LH", "Trochanter_roll"): (
-        "the foreleg declares no CTr-roll muscle (no literature role): the CTr muscles move it only as a side effect "
-        "of their paths, and on some recorded hind-leg poses none of them pulls it the {missing} way"),
     ("LH", "Tibia_pitch"): (
         "the foreleg has only two FTi MTUs (one flexor, one extensor), one per direction, so where the transferred one "
         "fails nothing else pulls the {missing} way (see the tibia muscles' own checks)"),
 }
+
+# ----------------------------------------------------------------------------- DoFs a leg does not have
+# The hind leg's coxa-trochanter is a 1-DoF hinge (pitch): its CTr yaw and roll are not DoFs (held at 0, the
+# identity, so nothing is folded into the frames).  A modelling decision (issue 18, item 2: "lock it ... as a
+# documented choice"), made on two measurements (scripts/leg_dofs.py, results/leg_dofs/README.md):
+# - the keypoints do not need them: IK of both hind legs of the DeepFly3D walking with CTr yaw and roll held at 0
+#   fits the CTr, FTi and TiTa keypoints within a few um of the 3-DoF CTr's residuals (LOCK_COST_UM);
+# - no muscle is for them: the foreleg's 15 MTUs declare no action on CTr yaw or roll (no literature role), and
+#   on the 7-DoF hind leg their side-effect drive could not carry those DoFs' torque on held-out walking (results/
+#   fit_hindleg_both/README.md: 63-68 % of the frames infeasible without reserves, 11-13 % with reserves on those
+#   two DoFs alone).
+# NeuroMechFly v2's legs have no CTr yaw either.  The middle leg keeps both: its keypoints need the CTr roll
+# (LOCK_COST_UM) and its fitted muscles drive it on the held-out right middle leg (results/fit_midleg_sym/).
+LOCKED = {"LH": ("Trochanter_yaw", "Trochanter_roll")}
+#: scripts/leg_dofs.py's measurement (results/leg_dofs/leg_dofs.json): median / 95th-percentile keypoint residual
+#: (um, worst of CTr, FTi, TiTa per frame) of the walking IK, 3-DoF CTr -> CTr yaw and roll held at 0, per side
+LOCK_COST_UM = {"LH": {"LH": ((21, 49), (28, 49)), "RH": ((23, 51), (33, 58))},
+                "LM": {"LM": ((20, 42), (44, 86)), "RM": ((15, 47), (40, 85))}}
+
+
+def locked(leg: str) -> tuple[str, ...]:
+    """The DoF keys (Coxa_yaw, ...) of the foreleg's 7 that `leg` does not have (LOCKED)."""
+    return LOCKED.get(leg, ())
+
 
 # ----------------------------------------------------------------------------- ranges and the default pose
 # The IK settings, the branch bounds and the margin are leg_ranges.py's (shared with scripts/leg_ranges.py and the
@@ -165,10 +186,20 @@ UM = 1000.0
 DOF_NOTE = (
     "DoF structure (a decision, not a measurement): {NMF}'s legs have a 2-DoF coxa-trochanter (pitch, roll) moving "
     "a femur that includes the trochanter, and no trochanter body; the paper's foreleg has a 3-DoF CTr (yaw, pitch, "
-    "roll) and a trochanter body. This leg keeps the foreleg's 7 DoFs, their order, axes and names (so one rename "
+    "roll) and a trochanter body. This leg keeps {kept}, their order, axes and names (so one rename "
     "LF->{leg} maps every DoF) at {NMF}'s joint centres; its CTr joint moves the femur (trochanter included, as in "
-    "{NMF} and the FlyMimic meshes: there is no {leg} trochanter mesh). The CTr yaw is the one DoF {NMF} does not "
-    "have: range copied from the foreleg's, default 0 ({NMF}'s 2-DoF CTr).")
+    "{NMF} and the FlyMimic meshes: there is no {leg} trochanter mesh).{yaw}")
+DOF_NOTE_YAW = (" The CTr yaw is the one DoF {NMF} does not have: range copied from the foreleg's, default 0 ({NMF}'s "
+                "2-DoF CTr).")
+
+
+def dof_note(leg: str) -> str:
+    kept = ("the foreleg's DoFs but the CTr yaw and roll" if set(locked(leg)) == {"Trochanter_yaw", "Trochanter_roll"}
+            else "the foreleg's 7 DoFs")
+    if locked(leg) and kept == "the foreleg's 7 DoFs":
+        raise SystemExit(f"{leg}: dof_note knows only the 1-DoF CTr (no CTr yaw and roll): extend it")
+    yaw = "" if "Trochanter_yaw" in locked(leg) else DOF_NOTE_YAW.format(NMF=NMF)
+    return DOF_NOTE.format(NMF=NMF, leg=leg, kept=kept, yaw=yaw)
 
 
 # ----------------------------------------------------------------------------- small helpers
@@ -496,6 +527,8 @@ def _dofs(leg: str, fore: Foreleg, ranges: dict, default: dict, prov: dict) -> l
     out = []
     for d in fore.model.dofs:
         key = dof_key(d.name)
+        if key in locked(leg):
+            continue
         name = f"joint_{leg}{key}"
         lo, hi = ranges[key]
         out.append({"name": name, "axis": list(d.axis), "range": [lo, hi], "default": default[key],
@@ -512,8 +545,9 @@ def _dofs(leg: str, fore: Foreleg, ranges: dict, default: dict, prov: dict) -> l
 def _joints(leg: str, bodies: list, dofs: list) -> list:
     """The three joints, placed where the .osim welds the bodies (`bodies` still carry their weld frames)."""
     by = {b["name"]: b for b in bodies}
-    spec = [("thorax_coxa", "Thorax", f"{leg}Coxa", dofs[0:3]), ("coxa_trochanter", f"{leg}Coxa", f"{leg}Femur", dofs[3:6]),
-            ("femur_tibia", f"{leg}Femur", f"{leg}Tibia", dofs[6:7])]
+    of = lambda seg: [d for d in dofs if dof_key(d["name"]).startswith(seg + "_")]  # noqa: E731
+    spec = [("thorax_coxa", "Thorax", f"{leg}Coxa", of("Coxa")), ("coxa_trochanter", f"{leg}Coxa", f"{leg}Femur",
+            of("Trochanter")), ("femur_tibia", f"{leg}Femur", f"{leg}Tibia", of("Tibia"))]
     joints = []
     for name, parent, child, ds in spec:
         frame = copy.deepcopy(by[child]["frame"])
@@ -593,8 +627,10 @@ def _estimate_pose(leg: str, spec: dict, fore: Foreleg, base: Path) -> tuple[dic
     fd = {dof_key(d.name): d for d in fore.model.dofs}
     names = " and ".join(f"{a.name}{' (mirrored)' if a.side == 'R' else ''}" for a in sides)
     recs = sorted({a.recording for a in sides})
+    held = ("CTr yaw and roll not DoFs of this leg (1-DoF CTr, see the CTr joint)" if locked(leg) else
+            "CTr yaw held at 0")
     src_rec = (f"IK of {', '.join(recs)} (DeepFly3D tethered walking, {NMF}-aligned): {names}, {len(Qall)} frames "
-               f"({', '.join(f'{a.name} {len(a.frames)}' for a in sides)}), CTr yaw held at 0")
+               f"({', '.join(f'{a.name} {len(a.frames)}' for a in sides)}), {held}")
     ranges, default, prov = {}, {}, {}
     lines = []
     every = np.ones(len(Qall), bool)
@@ -632,9 +668,11 @@ def _estimate_pose(leg: str, spec: dict, fore: Foreleg, base: Path) -> tuple[dic
             f"plane (y -> -y) and solved on this left leg's model: fly.yaml's right legs are these legs mirrored "
             f"through that plane, which gives the mirror-image pose at the same joint angles (flycompile.spec.mirror), "
             f"so the angles are those of the right leg's DoFs. Alignment as for the foreleg's motions (thorax axes, "
-            f"ThC onto ThC, segments scaled to this model), CTr yaw held at 0 ({NMF}'s 2-DoF CTr: the pose is then "
-            f"unique), bounds only selecting {NMF}'s branch (CTr pitch within -200..0 deg, CTr roll within -90..90 "
-            f"deg; no frame reaches them), frame by frame (null space 'none'). Fit, worst keypoint residual: {fits}. "
+            f"ThC onto ThC, segments scaled to this model), "
+            + (f"{held}" if locked(leg) else f"CTr yaw held at 0 ({NMF}'s 2-DoF CTr: the pose is then unique)")
+            + f", bounds only selecting {NMF}'s branch (CTr pitch within -200..0 deg"
+            + ("" if "Trochanter_roll" in locked(leg) else ", CTr roll within -90..90 deg")
+            + f"; no frame reaches them), frame by frame (null space 'none'). Fit, worst keypoint residual: {fits}. "
             f"Range = the pooled recorded range widened by max({MARGIN_MIN_DEG:g} deg, {100 * MARGIN_FRAC:g} % of the "
             f"span) each side; {int(every.sum())} of {len(Qall)} frames have every DoF inside. No literature ranges "
             f"were found for these DoFs ({NMF}'s MJCF leaves its leg joints unlimited: every joint of "
@@ -745,6 +783,23 @@ REPLAY = {"LM": {"infeasible": 427, "frames": 496, "reserve_share": 53},
           "LH": {"infeasible": 430, "frames": 496, "reserve_share": 50}}
 
 
+def n_dofs(leg: str) -> int:
+    return 7 - len(locked(leg))
+
+
+def lock_note(leg: str) -> str:
+    """Why `leg` has no CTr yaw and roll (LOCKED), with the measured kinematic cost; '' for a 7-DoF leg."""
+    if not locked(leg):
+        return ""
+    cost = "; ".join(f"{side} {a[0]}/{a[1]} -> {b[0]}/{b[1]} um" for side, (a, b) in LOCK_COST_UM[leg].items())
+    return (f"Its coxa-trochanter is a 1-DoF hinge (CTr pitch): the foreleg's CTr yaw and roll are not DoFs of this "
+            f"leg, held at 0 (a modelling decision, not a measurement; {NMF}'s legs have no CTr yaw either). Why: the "
+            f"recorded keypoints do not need them (IK of the walking, median/95th-percentile worst keypoint residual, "
+            f"3-DoF CTr -> 1-DoF CTr: {cost}; scripts/leg_dofs.py), and no muscle is for them (the foreleg declares "
+            f"no action on CTr yaw or roll; on the 7-DoF hind leg the CTr muscles' side-effect drive left 63-68 % of "
+            f"the held-out walking frames infeasible without reserves, results/fit_hindleg_both/README.md).")
+
+
 def description(leg: str, n: int, ranges_note: str, undeclared: list, cov, uncovered: dict) -> str:
     """The spec's description: what the leg is and, honestly, what it is good for today and what not yet."""
     word = LEGS[leg]["word"]
@@ -757,16 +812,25 @@ def description(leg: str, n: int, ranges_note: str, undeclared: list, cov, uncov
               f"reserves infeasible on {r['infeasible']} of {r['frames']} frames; with 1 uN*mm reserves the reserves "
               f"carry {r['reserve_share']:.0f} % of the torque: the transferred muscles are too weak for this walking, or "
               f"wrongly placed, until they are fitted. " if r else "")
-    return (f"Left {word} leg of Drosophila melanogaster with the foreleg's 7 DoFs (thorax-coxa 3, coxa-trochanter 3, "
-            f"femur-tibia 1) and {n} muscle-tendon units, the foreleg's 15 placed by homology. Geometry: {NMF} "
-            f"/ FlyMimic. GOOD FOR kinematics: bodies, joint centres and axes are {NMF}'s (segment vectors checked by "
-            f"make_legs.py; landmark positions at {NMF}'s own joint angles agree within {LANDMARK_UM[leg]} um over "
-            f"2,000 frames, issue 18's measurement); joint ranges ESTIMATED from {ranges_note} (no literature ranges "
+    if locked(leg):
+        dofs = (f"{n_dofs(leg)} DoFs (thorax-coxa 3, coxa-trochanter 1, femur-tibia 1: the foreleg's 7 without the "
+                f"CTr yaw and roll)")
+        kin = (f"landmark positions of the 7-DoF version at {NMF}'s own joint angles agreed within {LANDMARK_UM[leg]} "
+               f"um over 2,000 frames, issue 18's measurement; this leg has no CTr roll, which {NMF} has")
+    else:
+        dofs = "the foreleg's 7 DoFs (thorax-coxa 3, coxa-trochanter 3, femur-tibia 1)"
+        kin = (f"landmark positions at {NMF}'s own joint angles agree within {LANDMARK_UM[leg]} um over 2,000 frames, "
+               "issue 18's measurement")
+    undecl = (f" No action is declared on {', '.join(undeclared)} (the foreleg declares none there: no literature "
+              f"role; the CTr yaw is a DoF {NMF} does not have); their drive is a side effect of the CTr muscles' "
+              "paths." if undeclared else "")
+    return (f"Left {word} leg of Drosophila melanogaster with {dofs} and {n} muscle-tendon units, the foreleg's 15 "
+            f"placed by homology. Geometry: {NMF} / FlyMimic. " + (lock_note(leg) + " " if locked(leg) else "") +
+            f"GOOD FOR kinematics: bodies, joint centres and axes are {NMF}'s (segment vectors checked by "
+            f"make_legs.py; {kin}); joint ranges ESTIMATED from {ranges_note} (no literature ranges "
             f"found: {NMF} leaves these joints unlimited). Muscles: the share of the recorded walking frames "
             f"({cov.n_frames} frames of {' and '.join(cov.sides)}) on which the MTUs' moment arms drive each DoF both "
-            f"ways is {shares} (leg_coverage.py): {gaps}. No action is declared on {', '.join(undeclared)} (the foreleg "
-            f"declares none there: no literature role; the CTr yaw is a DoF {NMF} does not have); their drive is a side "
-            f"effect of the CTr muscles' paths. NOT YET GOOD FOR muscle-driven replay: the {n} MTUs are UNFITTED "
+            f"ways is {shares} (leg_coverage.py): {gaps}.{undecl} NOT YET GOOD FOR muscle-driven replay: the {n} MTUs are UNFITTED "
             f"ESTIMATES (serial homology with the foreleg is assumed: no muscle data is published for this leg; path "
             f"points transferred, physiology copied, lengths scaled), so muscle forces and activations from this spec "
             f"are not data. {replay}Fitting them on walking is the next step (issue 18, item 3).")
@@ -870,7 +934,8 @@ def make_leg(leg: str, out_dir: Path, fore: Foreleg, nmf: dict) -> tuple[dict, l
         f"Bodies, masses, centres of mass, inertias and meshes exactly as in the .osim, where this leg is welded to "
         f"the thorax (mm, g; mesh scale 1000: the STL vertices are metres, as for the foreleg). The Thorax is "
         f"foreleg.yaml's, unchanged (fly.yaml composes the legs on it). {nmf_note}")
-    comments[("joints",)] = (DOF_NOTE.format(NMF=NMF, leg=leg) + "\n" + pose_note + "\n" +
+    comments[("joints",)] = (dof_note(leg) + (" " + lock_note(leg) if locked(leg) else "")
+                             + "\n" + pose_note + "\n" +
                              "Passive properties copied from the foreleg (armature 5e-4 g*mm^2, damping 0.02 "
                              "uN*mm*s/rad, stiffness 0.4 uN*mm/rad; spring_ref = the default pose): estimates.")
     comments[("muscles",)] = (
@@ -886,7 +951,7 @@ def make_leg(leg: str, out_dir: Path, fore: Foreleg, nmf: dict) -> tuple[dict, l
         f"differences); the checks below were computed by make_legs.py (seed {SEED}).")
     comments[("landmarks",)] = ("Landmarks for inverse kinematics, named as the foreleg's and as the 3D keypoints "
                                 f"({leg}_ThC, ..., {leg}_Claw); CTr is the {leg}Femur origin (the CTr joint centre).")
-    header = (f"Drosophila left {word} leg (7 DoFs, {n} MTUs), generated by make_legs.py: geometry from "
+    header = (f"Drosophila left {word} leg ({n_dofs(leg)} DoFs, {n} MTUs), generated by make_legs.py: geometry from "
               f"source/flymimic_best_combined.osim and {NMF};\n"
               "ranges from IK of both sides of the DeepFly3D walking (estimates); muscles placed by homology with "
               "foreleg.yaml\n(ESTIMATES, unfitted: not yet fit for muscle-driven studies; see the description).\n"
@@ -943,7 +1008,7 @@ def fly_text(files=None) -> str:
         *about,
         "flycompile: 1",
         f"name: {name}",
-        f"description: \"Drosophila melanogaster, six legs on the thorax (42 DoFs, 15 + {len(HOMOLOGUES['LM'])} + "
+        f"description: \"Drosophila melanogaster, six legs on the thorax ({2 * sum(n_dofs(x) for x in ('LF', 'LM', 'LH'))} DoFs, 15 + {len(HOMOLOGUES['LM'])} + "
         f"{len(HOMOLOGUES['LH'])} MTUs per side): {what}, right legs mirrored.\"",
         "units: {length: mm, mass: g, time: s, angle: rad, force: uN}",
         "gravity: [0.0, -9806.65, 0.0]",
