@@ -12,7 +12,7 @@ results files; ``--plots`` adds the PNGs, ``--video`` the MP4), wall clock, best
 issue 18: six legs ≤ 6× one leg.
 
 It also checks that leg by leg is the whole fly: the same pipeline (flycompile.sim.replay.replay) on the whole
-fly's model at once (one MuJoCo model of 42 DoFs, one QP per frame over the 60 MTUs, one forward simulation),
+fly's model at once (one MuJoCo model of 38 DoFs, one QP per frame over the 90 MTUs, one forward simulation),
 timed too, and the largest differences between its inverse-dynamics torques, SO activations and simulated angles
 and the legs' (``--no-whole`` skips it).
 

@@ -27,6 +27,8 @@ def pair_table(path: Path) -> dict:
     out = {}
     for leg in "FMH":
         for d in DOFS:
+            if f"joint_L{leg}{d}" not in names:  # a DoF this leg does not have (the hind legs' 1-DoF CTr)
+                continue
             L = q[:, names.index(f"joint_L{leg}{d}")]
             R = q[:, names.index(f"joint_R{leg}{d}")]
             out[(leg, d)] = (float(L.mean() - R.mean()), float(np.mean((R >= L.min()) & (R <= L.max()))))
@@ -40,6 +42,8 @@ def main(argv=None) -> int:
     print("|---|---|" + "---|---|" * len(paths))
     for leg in "FMH":
         for d in DOFS:
+            if any((leg, d) not in t for t in tables):
+                continue
             cells = " | ".join(f"{t[(leg, d)][0]:+.1f} | {100 * t[(leg, d)][1]:.0f} %" for t in tables)
             print(f"| L{leg}/R{leg} | {d} | {cells} |")
     return 0

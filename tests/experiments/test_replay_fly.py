@@ -106,15 +106,17 @@ def test_a_motion_missing_a_leg_is_an_exit_1_error_naming_its_dofs(fly, tmp_path
 
 def test_reserves_by_dof_name_reach_each_leg(fly, tmp_path, capsys):
     """--set reserves={DoF: torque} with the fly's DoF names: each leg gets its own (the CTr yaw and roll of every
-    leg here), a leg with none in the mapping gets none, and a name no leg has is exit 1 naming it."""
-    ctr = {f"joint_{leg}Trochanter_{d}": 1.0 for leg in LEGS if leg != "RH" for d in ("yaw", "roll")}
+    leg that has them here: the hind legs' CTr is a 1-DoF hinge), a leg with none in the mapping gets none, and a
+    name no leg has is exit 1 naming it."""
+    ctr = {f"joint_{leg}Trochanter_{d}": 1.0 for leg in ("LF", "LM", "RF") for d in ("yaw", "roll")}
+    assert not any(f"joint_{leg}Trochanter_yaw" in fly.dof_names for leg in ("LH", "RH"))
     res = Replay().run(fly, config=dict(SHORT, motion=str(SIXLEG), reserves=ctr), outdir=tmp_path / "ctr")
     for leg in LEGS:
         used = {d for d, v in (res.summary["legs"][leg]["static_optimization"]["reserves"] or {}).items()
                 if v["frames_used"] > 0}
         named = {d for d in ctr if d.startswith(f"joint_{leg}")}
         assert used <= named, leg  # no reserve on a DoF the mapping leaves out
-        assert bool(used) == (leg != "RH"), leg  # the CTr of every named leg needs some here; RH has none
+        assert bool(used) == (leg in ("LF", "LM", "RF")), leg  # every named leg's CTr needs some here; RM has none
     rc = main(["run", "replay", str(FLY), "--set", f"motion={SIXLEG}", "--set", "progress=false", "--set",
                'reserves={"joint_LMTrochanter_yawn": 1.0}', "-o", str(tmp_path / "bad")])
     err = capsys.readouterr().err

@@ -74,7 +74,8 @@ def test_the_shares_of_frames_inside_the_ranges_are_what_the_spec_claims(solved,
                                                          f"the recording gives {int(ins.sum())}/{len(ins)}"
             every[name] &= ins
             checked += 1
-    assert checked == 2 * 6  # six recorded DoFs (the CTr yaw is held), two sides
+    # every recorded DoF (all but a CTr yaw, which the recordings hold at 0), two sides
+    assert checked == 2 * sum(not d.name.endswith("Trochanter_yaw") for d in model.dofs) == 2 * {"LM": 6, "LH": 5}[leg]
     total = sum(len(s.frames) for s in sides)
     claimed = re.search(r"(\d+) of (\d+) frames have every DoF inside", spec.description)
     assert claimed, "the description states the share of frames with every DoF inside"

@@ -39,6 +39,8 @@ LEGS = {"LM": SPECS / "midleg.yaml", "LH": SPECS / "hindleg.yaml"}
 FLY = SPECS / "fly.yaml"
 WALKING = ROOT / "data" / "motions" / "walking.npz"
 N_MTU = {"LM": 15, "LH": 15}  # the foreleg's 15, all transferred (make_legs.py HOMOLOGUES)
+#: the foreleg's DoFs a leg does not have (make_legs.py LOCKED: the hind leg's CTr is a 1-DoF hinge)
+NOT_DOFS = {"LM": (), "LH": ("Trochanter_yaw", "Trochanter_roll")}
 FAST = CompileOptions(extra=dict(lengthrange_samples=64, lengthrange_starts=1))  # geometry is all we need here
 TOL_LEN_REL = 1e-9  # measured ~4e-15 (MuJoCo vs OpenSim, 100 random poses)
 TOL_ARM_MM = 1e-9  # measured ~2e-15 mm against moment arms of up to 0.11 mm
@@ -80,8 +82,10 @@ def random_poses(model, n, seed=0):
 @pytest.mark.parametrize("leg", LEGS)
 def test_leg_has_the_forelegs_dofs_and_its_homologue_muscles(models, leg):
     m, fore = models[leg], flycompile.load_model(SPECS / "foreleg.yaml")
-    assert m.dof_names == tuple(d.replace("LF", leg) for d in fore.dof_names)
-    for d, f in zip(m.dofs, fore.dofs):
+    kept = [f for f in fore.dofs if not f.name.endswith(tuple(NOT_DOFS[leg]))]
+    assert len(kept) == 7 - len(NOT_DOFS[leg])
+    assert m.dof_names == tuple(f.name.replace("LF", leg) for f in kept)
+    for d, f in zip(m.dofs, kept):
         assert d.axis == f.axis and d.range[0] < d.default < d.range[1]
     assert len(m.muscles) == N_MTU[leg]
     assert [lm.name for lm in m.landmarks] == ["ThC", "CTr", "FTi", "TiTa", "Claw"]
@@ -296,7 +300,7 @@ def test_fly_is_composed_not_copied_and_reproducible():
 
 def test_fly_has_six_legs(fly):
     assert leg_roots(fly) == [f"{s}{p}Coxa" for s in "LR" for p in "FMH"]
-    assert len(fly.dofs) == 42 and len(fly.muscles) == 2 * (15 + N_MTU["LM"] + N_MTU["LH"])
+    assert len(fly.dofs) == 2 * (7 + 7 - len(NOT_DOFS["LM"]) + 7 - len(NOT_DOFS["LH"])) == 38 and len(fly.muscles) == 2 * (15 + N_MTU["LM"] + N_MTU["LH"])
     assert [b.name for b in fly.bodies].count("Thorax") == 1
 
 

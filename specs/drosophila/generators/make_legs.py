@@ -779,8 +779,9 @@ def _coverage(model, leg: str):
 LANDMARK_UM = {"LM": 0.84, "LH": 0.63}
 # replay of this spec before any fit (scripts/leg_muscles.py's table in results/leg_muscles/README.md): SO-infeasible
 # frames without reserves, and the reserves' share (%) of the torque with 1 uN*mm reserves
-REPLAY = {"LM": {"infeasible": 427, "frames": 496, "reserve_share": 53},
-          "LH": {"infeasible": 430, "frames": 496, "reserve_share": 50}}
+REPLAY = {"LM": {"infeasible": 427, "frames": 496, "reserve_share": 53, "source": "results/leg_muscles/README.md"},
+          # the 1-DoF-CTr hind leg, the same replay (results/leg_dofs/README.md; the 7-DoF one: 430 and 50 %)
+          "LH": {"infeasible": 173, "frames": 496, "reserve_share": 48, "source": "results/leg_dofs/README.md"}}
 
 
 def n_dofs(leg: str) -> int:
@@ -808,7 +809,7 @@ def description(leg: str, n: int, ranges_note: str, undeclared: list, cov, uncov
             f"{100 * leg_coverage.COVERED_SHARE:.0f} % of them" if not uncovered else
             "; ".join(f"{dof_key(d)} {r}" for d, r in uncovered.items()))
     r = REPLAY.get(leg)
-    replay = (f"Replayed on the walking before any fit (results/leg_muscles/README.md): static optimisation without "
+    replay = (f"Replayed on the walking before any fit ({r['source'] if r else ''}): static optimisation without "
               f"reserves infeasible on {r['infeasible']} of {r['frames']} frames; with 1 uN*mm reserves the reserves "
               f"carry {r['reserve_share']:.0f} % of the torque: the transferred muscles are too weak for this walking, or "
               f"wrongly placed, until they are fitted. " if r else "")
