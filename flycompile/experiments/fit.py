@@ -617,11 +617,13 @@ def _write_specs(model, run_model, config, results, outdir: Path, seeds):
     from flycompile.model.ir import Provenance
     from flycompile.model.passive import passive_values
     from flycompile.model.transforms import set_muscle_values
+    from flycompile.results.folder import into_staging
 
     base = Path(model.source) if model.source else None
     if base is None or not base.is_file():
         raise FlycompileError("fit: the model has no source spec file to extend")
-    out = Path(config.fitted_spec) if config.fitted_spec else outdir / f"{base.stem}_fitted.yaml"
+    # a fitted_spec inside the results folder is written into its staging folder (outdir), which becomes it
+    out = into_staging(config.fitted_spec, outdir) if config.fitted_spec else outdir / f"{base.stem}_fitted.yaml"
     muscles = {}
     for g, r in results.items():
         muscles.update(_muscle_entries(config, r["values_best"]))

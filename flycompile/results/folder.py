@@ -75,6 +75,21 @@ def staging_path(target: str | Path) -> Path:
     return _beside(Path(target), "partial")
 
 
+def into_staging(path: str | Path, staging: Path) -> Path:
+    """``path`` itself, or, when it lies inside the target whose staging folder is ``staging``, the same place inside
+    ``staging``: a file a run writes into its own target folder must go into the staging folder, or the swap at the
+    end of the run (:meth:`ResultsFolder.commit`) replaces the folder and the file with it."""
+    path, staging = Path(path), Path(staging)
+    name = staging.name
+    if not (name.startswith(".") and name.endswith(".partial")):
+        return path
+    target = staging.parent / name[1:-len(".partial")]
+    try:
+        return staging / path.resolve().relative_to(target.resolve())
+    except ValueError:
+        return path
+
+
 def lock_path(target: str | Path) -> Path:
     return _beside(Path(target), "lock")
 

@@ -245,6 +245,21 @@ def test_fit_with_an_armature_override_writes_it_into_the_fitted_spec(model, tmp
     assert [d.range for d in fitted.dofs] == [d.range for d in model.dofs]
 
 
+def test_a_fitted_spec_inside_the_results_folder_survives_the_run(model, tmp_path, monkeypatch):
+    """fitted_spec=OUTDIR/x.yaml: the run's folder is swapped in when it finishes, so the spec is written into the
+    staging folder that becomes OUTDIR (it was written into OUTDIR and deleted by the swap); its `extends` still
+    reaches the base spec, and summary.json names it where it is."""
+    from flycompile.experiments.fit import Fit
+
+    monkeypatch.chdir(tmp_path)
+    res = Fit().run(model, config=_cfg(warmup_generations=1, finetune_generations=0,
+                                       fitted_spec="out/foreleg_fitted.yaml"), seed=3, outdir=Path("out"))
+    spec = tmp_path / "out" / "foreleg_fitted.yaml"
+    assert spec.is_file() and (tmp_path / "out" / "foreleg_fitted_right.yaml").is_file()
+    assert Path(res.summary["fitted_spec"]).resolve() == spec.resolve()
+    assert load_model(spec).dof_names == model.dof_names
+
+
 @pytest.mark.parametrize("armature", [None, 5e-5])
 def test_the_fitted_model_in_memory_is_the_fitted_spec(model, tmp_path, armature):
     """The fit replays its fitted leg in memory; the fitted spec it writes lowers to exactly that Model."""
