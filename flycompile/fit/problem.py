@@ -149,7 +149,7 @@ class _Ref:
 # ----------------------------------------------------------------------------- batched static optimisation
 
 
-def static_opt_batch(params, L, V, R, tau_net, *, weight: float = 1e4, solver: str = "daqp"):
+def static_opt_batch(params, L, V, R, tau_net, *, weight: float = 1e4, solver: str = "daqp", strength: float = 1.0):
     """SO for P candidates × T frames of one joint (params fields (P, n); L, V (P, T, n); R (P, T, n, D); tau (T, D)).
 
     The formulation of :func:`flycompile.sim.static_opt.static_optimization` (module docstring there);
@@ -157,7 +157,8 @@ def static_opt_batch(params, L, V, R, tau_net, *, weight: float = 1e4, solver: s
     handed to the interior-point fallback (P,), and each candidate's mean deficit (P,): per frame the largest
     unmet torque on a DoF in units of that DoF's muscle capacity, averaged over the frames (the ``feasibility``
     objective).  Frames are warm-started within a candidate only, so a
-    candidate's activations do not depend on the batch it is evaluated in.
+    candidate's activations do not depend on the batch it is evaluated in.  ``strength`` < 1 scales every muscle's
+    active force (the passive forces stay): the problem of muscles that strong (the fit's ``feasibility_margin``).
     """
     from flycompile.muscle import force_coefficients
     from flycompile.sim.frame_qp import FrameQP, solve_frames
@@ -166,6 +167,7 @@ def static_opt_batch(params, L, V, R, tau_net, *, weight: float = 1e4, solver: s
     D = R.shape[-1]
     pe = params.expand_dims(-2)  # (P, 1, n)
     A, Pf = force_coefficients(pe, L, V)
+    A = A * strength
     a_min = np.broadcast_to(pe.minimum_activation, (P, 1, n))
     dead = (Pf < 0) & (A + Pf <= 0)
     A = np.where(dead, 0.0, A)
@@ -206,6 +208,7 @@ class EvalSettings(CoreSimSettings):
     infeasibility_weight: float = 1e4
     still_range_deg: float = 5.0  # a DoF moving less in a window has no 1 − r term from it (window_objectives)
     objectives: str = "paper"  # or "paper+feasibility": one more objective, the mean SO deficit (FitSettings)
+    feasibility_margin: float = 1.0  # the feasibility objective's deficit is that of muscles 1/margin as strong
 
     @property
     def n_objectives(self) -> int:
@@ -445,6 +448,9 @@ class JointEvaluator:
             ta = time.perf_counter()
             tau = ref.tau_net[:, list(self.dofs)]
             a, inf_frames, _, mean_deficit = static_opt_batch(params, L, V, R, tau, weight=s.infeasibility_weight)
+            if s.n_objectives and s.feasibility_margin != 1.0:  # scored on weaker muscles; activations as they are
+                mean_deficit = static_opt_batch(params, L, V, R, tau, weight=s.infeasibility_weight,
+                                                strength=1.0 / s.feasibility_margin)[3]
             infeas += inf_frames
             deficit[ref.kind].append(mean_deficit)
             bad_so = ~np.all(np.isfinite(a), axis=(1, 2))

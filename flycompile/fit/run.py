@@ -56,7 +56,7 @@ def fit_setup(model, config) -> FitSetup:
     """The setup of a run of `model` with `config` (a :class:`~flycompile.fit.settings.FitSettings`)."""
     ranges = Ranges.model_validate(config.ranges)
     settings = EvalSettings(**dict(config.sim), penalty=config.penalty, still_range_deg=config.still_range_deg,
-                            objectives=config.objectives)
+                            objectives=config.objectives, feasibility_margin=config.feasibility_margin)
     walking = [Window.of(w) for w in config.walking]
     grooming = [Window.of(w) for w in config.grooming]
     return FitSetup(model=model, walking=walking, grooming=grooming, ranges=ranges, settings=settings)

@@ -195,6 +195,11 @@ class FitSettings(CoreSimSettings):
         "capacity (the scaling static optimisation uses), averaged over the frames of each behaviour's windows and "
         "summed over walking and grooming. 0 when every frame is feasible; it rewards muscles strong enough for the "
         "poses without reserves, which 1 − r and MSE see only through the tracking error")
+    feasibility_margin: float = Field(
+        default=1.0, ge=1.0, description="with objectives 'paper+feasibility': the deficit scored is that of muscles "
+        "1/feasibility_margin as strong (active force scaled, passive forces kept), so the fit prefers muscles with "
+        "that much strength in reserve on its windows, for poses and speeds they did not see. 1: the muscles as they "
+        "are. The activations that drive the simulation are the muscles' own either way")
     workers: Optional[int] = Field(default=None, ge=1, description="local worker processes (default: all cores)")
     scheduler: Optional[str] = Field(default=None, description="Dask scheduler address (tcp://host:port)")
     resume: bool = Field(default=False, description="continue from the checkpoints in the output folder (refused, "
@@ -220,6 +225,14 @@ class FitSettings(CoreSimSettings):
         except pydantic.ValidationError as e:
             raise ValueError("; ".join(f"{'.'.join(map(str, err['loc']))}: {err['msg']}" for err in e.errors())
                              + f" (valid keys: {', '.join(Ranges.model_fields)})") from None
+        return v
+
+    @field_validator("feasibility_margin")
+    @classmethod
+    def _margin_needs_the_objective(cls, v, info):
+        if v != 1.0 and info.data.get("objectives") != "paper+feasibility":
+            raise ValueError(f"feasibility_margin={v} scores the feasibility objective, which objectives="
+                             f"{info.data.get('objectives')!r} does not have: set objectives=paper+feasibility")
         return v
 
     @field_validator("population", "mutation", "crossover")

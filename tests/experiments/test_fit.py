@@ -133,6 +133,22 @@ def test_the_feasibility_objective_is_the_mean_so_deficit_and_rewards_strength(m
     d = rf.F[:, 2 * D]
     assert d[0] > d[1] >= d[2] >= 0, d  # 0.3x force leaves more torque unmet than the spec's, 3x less
     assert (d > 0).tolist() == (rf.infeasible_frames > 0).tolist()
+    # feasibility_margin m scores muscles 1/m as strong: the spec's muscles with margin 10 score as the 0.3x-force
+    # candidate without it would at 1/10; the tracking columns (the muscles' own activations) do not move
+    marg = JointEvaluator(model, "CTr", **kw, settings=EvalSettings(armature=5e-5, objectives="paper+feasibility",
+                                                                   feasibility_margin=10.0))
+    rm = marg.evaluate(X)
+    np.testing.assert_array_equal(rm.F[:, :2 * D], rp.F)
+    np.testing.assert_array_equal(rm.infeasible_frames, rf.infeasible_frames)
+    assert np.all(rm.F[:, 2 * D] > d) and rm.F[1, 2 * D] > d[0], (rm.F[:, 2 * D], d)
+
+
+def test_a_feasibility_margin_needs_the_feasibility_objective():
+    from flycompile.experiments.fit import FitConfig
+
+    with pytest.raises(ValueError, match="objectives=paper\\+feasibility"):
+        FitConfig.model_validate(_cfg(feasibility_margin=1.5))
+    assert FitConfig.model_validate(_cfg(feasibility_margin=1.5, objectives="paper+feasibility")).feasibility_margin == 1.5
 
 
 def test_failing_candidates_are_penalised_and_reported(model):
