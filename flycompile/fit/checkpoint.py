@@ -234,6 +234,8 @@ def run_settings(config, group: str, *, run_seed, joint_seed: int, model: dict, 
     out[f"population.{group}"] = int(config.population.get(group, 100))
     out[f"mutation.{group}"] = float(config.mutation.get(group, 0.7))
     out[f"crossover.{group}"] = float(config.crossover.get(group, 0.5))
+    if out.get("feasibility_margin") == 1.0:  # its default, the behaviour before it existed: recorded only when set,
+        del out["feasibility_margin"]  # so checkpoints of earlier runs resume
     out["--seed"] = run_seed
     out[f"seed of {group} (drawn from --seed by its place in joints)"] = int(joint_seed)
     out["model"] = model

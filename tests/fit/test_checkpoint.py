@@ -48,6 +48,8 @@ def _ck(settings, generation=2):
     ({"ranges": {"via_half_width_mm": 0.01}}, ("ranges.via_half_width_mm: the checkpoint's run used 0, this resume "
                                               "has 0.01")),
     ({"grooming": [{"motion": str(WALK), "start_s": 0.1}]}, 'grooming: the checkpoint\'s run used [{"duration_s": 0.5'),
+    ({"objectives": "paper+feasibility", "feasibility_margin": 1.5},
+     "feasibility_margin: the checkpoint's run used (not set), this resume has 1.5"),
 ])
 def test_a_setting_that_changes_the_answer_is_refused(change, shown):
     base = {"population": {"FTi": 6}, "warmup_generations": 1, "finetune_generations": 1}
@@ -56,6 +58,19 @@ def test_a_setting_that_changes_the_answer_is_refused(change, shown):
     with pytest.raises(FlycompileError, match="refused") as e:
         checkpoint.check_resume("ck.npz", _ck(rec), cur)
     assert shown in str(e.value) and "ck.npz" in str(e.value)
+
+
+def test_a_setting_added_later_at_its_default_resumes_an_earlier_checkpoint():
+    """A checkpoint written before feasibility_margin existed has no entry for it; a resume at its default (1, the
+    behaviour of then) continues it, one with a margin is refused (above), and a margin recorded must be kept."""
+    base = {"population": {"FTi": 6}, "warmup_generations": 1, "finetune_generations": 1,
+            "objectives": "paper+feasibility"}
+    rec = _settings(FitSettings(**base))
+    assert "feasibility_margin" not in rec
+    checkpoint.check_resume("ck.npz", _ck(rec), _settings(FitSettings(**base, feasibility_margin=1.0)))
+    with_margin = _settings(FitSettings(**base, feasibility_margin=2.0))
+    with pytest.raises(FlycompileError, match="feasibility_margin: the checkpoint's run used 2, this resume has"):
+        checkpoint.check_resume("ck.npz", _ck(with_margin), rec)
 
 
 def test_neutral_settings_and_other_joints_entries_may_change():
