@@ -5,9 +5,11 @@
 # unique; the Thorax is shared (attach: Thorax): brought identically by every leg spec, taken once.
 # The fitted fly: fly.yaml with every leg's fitted muscles. The foreleg is the refit of the paper's
 # foreleg (foreleg_refit.yaml: walking and grooming, results/fit_foreleg_refit/); the middle and hind legs
-# are their homology estimates fitted on the DeepFly3D walking of the left leg, the right leg held out
-# (midleg_fitted.yaml, hindleg_fitted.yaml: results/fit_midleg/, results/fit_hindleg/, whose READMEs give the
-# held-out figures and the capacity analysis). The fitted parameters are estimates, as their specs say.
+# are their homology estimates fitted on the DeepFly3D walking: the middle leg on the left leg, the right
+# one held out; the hind leg on the first half second of both hind legs, the rest held out
+# (midleg_fitted.yaml, hindleg_fitted.yaml: results/fit_midleg_sym/, results/fit_hindleg_hinge_both/, whose READMEs
+# give the held-out figures and the capacity analysis). The fitted parameters are estimates, as their
+# specs say.
 flycompile: 1
 name: drosophila_fly_fitted
 description: "Drosophila melanogaster, six legs on the thorax (38 DoFs, 15 + 15 + 15 MTUs per side): the refit foreleg and the middle and hind legs' homology estimates fitted on walking (their specs and results/fit_*/README.md say how well they hold on the held-out right legs), right legs mirrored."

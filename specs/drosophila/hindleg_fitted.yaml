@@ -4,24 +4,26 @@
 # Fitted with every DoF's armature set to 5e-05 g*mm^2 (restated under joints).
 extends: hindleg.yaml
 name: drosophila_hindleg_fitted
-description: 'Left hind leg of Drosophila melanogaster (hindleg.yaml: NeuroMechFly v2 kinematics, joint ranges estimated from
-  both sides of one walking recording, the foreleg''s 15 MTUs by assumed serial homology) with muscle parameters FITTED by
-  flycompile fit (NSGA-II, paper+feasibility objectives) on 1 s of this leg''s DeepFly3D walking (walking_df3d_sixleg.npz,
-  LH). The fit does NOT hold on the held-out right hind leg of the same trial (mirrored): whole leg, no reserves, static optimisation
-  infeasible on 98 % of its frames and R² below 0.9 on five of seven DoFs; the right hind leg walks at coxa rolls the left
-  one never reached (98.7-126.8 deg against 125.6-154.2 deg), where the muscles'' passive fibre forces dominate (results/fit_hindleg/README.md).
-  On its own training walking: infeasible on 44 % of the frames, CTr yaw and roll below R² 0.9. GOOD FOR kinematics, and muscle-driven
-  replay of the left hind leg''s walking with reserves. NOT YET GOOD FOR muscle-driven replay without reserves, the right
-  hind leg''s poses, other behaviours or flies, or reading muscle forces as measured: every muscle parameter is an estimate.'
+description: 'Left hind leg of Drosophila melanogaster (hindleg.yaml: NeuroMechFly v2 kinematics with a 1-DoF coxa-trochanter,
+  CTr pitch only (results/leg_dofs/README.md), joint ranges estimated from both sides of one walking recording, the foreleg''s
+  15 MTUs by assumed serial homology) with muscle parameters FITTED by flycompile fit (NSGA-II, paper+feasibility objectives)
+  on the first 0.5 s of BOTH hind legs'' DeepFly3D walking aligned by left-right symmetry (walking_df3d_sixleg_symmetric.npz,
+  LH and RH mirrored; the body yaw/roll undone is an estimate). Held out, the last 0.5 s of both legs, whole leg, no reserves:
+  static optimisation infeasible on 7 of 246 frames (LH, 3 %) and 16 of 246 (RH, 7 %), R2 >= 0.98 on every DoF (goal R2 >=
+  0.9, <= 10 %; results/fit_hindleg_hinge_both/README.md). There is no held-out hind LEG: fitted on the left leg alone, the
+  same fit leaves 20 % of the right hind leg''s frames infeasible (results/fit_hindleg_hinge/README.md). GOOD FOR kinematics
+  and muscle-driven replay of walking like this trial''s, both sides. NOT YET GOOD FOR other behaviours or flies (one trial
+  of one fly, and no hind leg held out), for the plain alignment of this trial (RH 20 % infeasible), or for reading muscle
+  forces as measured: every muscle parameter is an estimate fitted within 0.3-3x its homologue''s F_max.'
 provenance: {kind: fitted, source: 'flycompile fit (NSGA-II, pymoo 0.6.2; SO -> FD on walking; CTr: 100 x 30 generations =
     3000 evaluations, ThC: 60 x 30 generations = 1800 evaluations, FTi: 60 x 30 generations = 1800 evaluations; seeds [1826701614,
     1367864806, 1097657231])'}
 muscles:
 - name: LHC_tergopleural_promotor_a
-  max_isometric_force: {value: 19.577810664028274, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  max_contraction_velocity: {value: 73.21716105332784, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  optimal_fiber_length: {value: 0.1977447457641743, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  tendon_slack_length: {value: 0.008993108799478575, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  max_isometric_force: {value: 11.183886441081954, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  max_contraction_velocity: {value: 54.573264612005566, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  optimal_fiber_length: {value: 0.218618828697106, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  tendon_slack_length: {value: 0.010381703095039458, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
   path:
   - name: LHC_Miller28a_p1
     body: Thorax
@@ -31,13 +33,13 @@ muscles:
     pos: [-0.664764428, 0.086560866, -0.417989212]
   - name: LHC_Miller28a_p396
     body: LHCoxa
-    pos: [-0.05133905562532017, 0.005913541554983996, 0.0197245700158639]
+    pos: [-0.054078560697121095, 0.004492150231863317, 0.01913497097723858]
   provenance: {kind: fitted, source: flycompile fit (NSGA-II); see provenance}
 - name: LHC_tergopleural_promotor_b
-  max_isometric_force: {value: 138.41837416810517, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  max_contraction_velocity: {value: 17.017462409123166, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  optimal_fiber_length: {value: 0.2675898769145819, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  tendon_slack_length: {value: 0.02937282224486265, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  max_isometric_force: {value: 86.3846084764216, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  max_contraction_velocity: {value: 51.70151837281784, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  optimal_fiber_length: {value: 0.36437979094235473, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  tendon_slack_length: {value: 0.029069599597088113, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
   path:
   - name: LHC_Miller28b_p1
     body: Thorax
@@ -47,78 +49,78 @@ muscles:
     pos: [-0.659203447, 0.080301274, -0.405586]
   - name: LHC_Miller28b_p396
     body: LHCoxa
-    pos: [-0.02536673325753841, -0.0068733383671458585, -0.000398088211034093]
+    pos: [-0.01912980515755063, -0.007274027154048272, -0.0019428990258803086]
   provenance: {kind: fitted, source: flycompile fit (NSGA-II); see provenance}
 - name: LHC_pleural_remotor_and_abductor
-  max_isometric_force: {value: 36.60370738309424, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  max_contraction_velocity: {value: 38.97346098330564, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  optimal_fiber_length: {value: 0.22144734151368584, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  tendon_slack_length: {value: 0.0781616911168264, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  max_isometric_force: {value: 46.454875092425844, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  max_contraction_velocity: {value: 31.16132985624091, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  optimal_fiber_length: {value: 0.19931858964983853, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  tendon_slack_length: {value: 0.09260816370008644, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
   path:
   - name: LHC_Miller29_p1
     body: Thorax
     pos: [-0.766040456, 0.273854291, -0.254897236]
   - name: LHC_Miller29_p296
     body: LHCoxa
-    pos: [0.06917023847303269, -0.029127894146337742, -0.00551107559171537]
+    pos: [0.06757621972106992, -0.026413038864589903, -0.004239649132239754]
   provenance: {kind: fitted, source: flycompile fit (NSGA-II); see provenance}
 - name: LHC_pleural_promotor
-  max_isometric_force: {value: 41.07301810714684, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  max_contraction_velocity: {value: 50.19534223961912, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  optimal_fiber_length: {value: 0.06956320762579556, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  tendon_slack_length: {value: 0.027693883732014358, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  max_isometric_force: {value: 48.61393413392859, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  max_contraction_velocity: {value: 54.816159444348834, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  optimal_fiber_length: {value: 0.0951943946500305, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  tendon_slack_length: {value: 0.02911653742377227, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
   path:
   - name: LHC_Miller30_p1
     body: Thorax
     pos: [-0.684591586, -0.028356317, -0.455249323]
   - name: LHC_Miller30_p296
     body: LHCoxa
-    pos: [-0.04349917972540572, 0.003418139330230115, -0.007492728275040978]
+    pos: [-0.0379951433598712, -0.00592027891563812, -0.002577969505292901]
   provenance: {kind: fitted, source: flycompile fit (NSGA-II); see provenance}
 - name: LHC_sternal_anterior_rotator
-  max_isometric_force: {value: 71.9232028912743, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  max_contraction_velocity: {value: 77.79835227015109, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  optimal_fiber_length: {value: 0.06317029927824973, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  tendon_slack_length: {value: 0.17529475674085665, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  max_isometric_force: {value: 59.328124152562864, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  max_contraction_velocity: {value: 109.92201182080446, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  optimal_fiber_length: {value: 0.06288041880143579, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  tendon_slack_length: {value: 0.16506729131741496, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
   path:
   - name: LHC_Miller31_p1
     body: Thorax
     pos: [-0.734650894, -0.140441872, -0.537187418]
   - name: LHC_Miller31_p296
     body: LHCoxa
-    pos: [-0.03987648782487636, 0.026913910035084972, -0.03964616529063558]
+    pos: [-0.039573849406181125, 0.03260667928983376, -0.03336693067310754]
   provenance: {kind: fitted, source: flycompile fit (NSGA-II); see provenance}
 - name: LHC_sternal_posterior_rotator
-  max_isometric_force: {value: 31.271275607665103, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  max_contraction_velocity: {value: 41.6796942632226, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  optimal_fiber_length: {value: 0.08158407098044959, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  tendon_slack_length: {value: 0.01377885683251601, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  max_isometric_force: {value: 39.8181361540961, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  max_contraction_velocity: {value: 25.977783562673267, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  optimal_fiber_length: {value: 0.0976149101542359, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  tendon_slack_length: {value: 0.016196749360827063, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
   path:
   - name: LHC_Miller32_p1
     body: Thorax
     pos: [-0.823454921, 0.04012429, -0.481170782]
   - name: LHC_Miller32_p296
     body: LHCoxa
-    pos: [0.05269274195691073, -0.004407280050032179, -0.026542513189458137]
+    pos: [0.05055248023273163, -0.013130640386203266, -0.02913801039709134]
   provenance: {kind: fitted, source: flycompile fit (NSGA-II); see provenance}
 - name: LHC_sternal_adductor
-  max_isometric_force: {value: 17.72955175809377, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  max_contraction_velocity: {value: 32.54559088384529, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  optimal_fiber_length: {value: 0.15078156933966277, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  tendon_slack_length: {value: 0.051981462088353594, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  max_isometric_force: {value: 24.61547308945978, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  max_contraction_velocity: {value: 30.97126722703813, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  optimal_fiber_length: {value: 0.1340265036897336, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  tendon_slack_length: {value: 0.050863468708491996, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
   path:
   - name: LHC_Miller33_p1
     body: Thorax
     pos: [-0.859243347, -0.130552852, -0.562237764]
   - name: LHC_Miller33_p296
     body: LHCoxa
-    pos: [-0.07145112707702232, 0.028683587698144865, -0.04396299074064317]
+    pos: [-0.07947434983472529, 0.029080819224696915, -0.0425887123076868]
   provenance: {kind: fitted, source: flycompile fit (NSGA-II); see provenance}
 - name: LHF_trochanter_flexor_b
-  max_isometric_force: {value: 178.38473373189947, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  max_contraction_velocity: {value: 18.976044990661403, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  optimal_fiber_length: {value: 0.12075691368136651, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  tendon_slack_length: {value: 0.08820835413981197, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  max_isometric_force: {value: 187.23146960730168, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  max_contraction_velocity: {value: 18.13686365523864, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  optimal_fiber_length: {value: 0.12160939920346842, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  tendon_slack_length: {value: 0.0957867506868307, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
   path:
   - name: lhf_thco_flexb_p1
     body: LHCoxa
@@ -128,13 +130,13 @@ muscles:
     pos: [0.007603079, -0.013478632, -0.146577525]
   - name: lhf_thco_flexb_p322
     body: LHFemur
-    pos: [-0.01939273855730752, -0.005393891678879615, -0.02907310561748746]
+    pos: [-0.014348870883991813, -0.011474465976666105, -0.03143822725731136]
   provenance: {kind: fitted, source: flycompile fit (NSGA-II); see provenance}
 - name: LHF_sterno-tergo-trochanter_extensor_a
-  max_isometric_force: {value: 231.92519857339568, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  max_contraction_velocity: {value: 74.27269024277977, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  optimal_fiber_length: {value: 0.10774266638715843, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  tendon_slack_length: {value: 0.04623021830311575, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  max_isometric_force: {value: 72.84886134282696, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  max_contraction_velocity: {value: 89.2806469402309, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  optimal_fiber_length: {value: 0.1028890711342892, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  tendon_slack_length: {value: 0.040919446940492966, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
   path:
   - name: lhf_thco_stta_p1
     body: LHCoxa
@@ -144,13 +146,13 @@ muscles:
     pos: [-0.038400461, -0.000286579, -0.169421461]
   - name: lhf_thco_stta_p322
     body: LHFemur
-    pos: [0.023768283237295795, -0.006733546445476734, 0.02935862485371281]
+    pos: [0.020994629636441504, -0.00685295871306125, 0.026306929380135603]
   provenance: {kind: fitted, source: flycompile fit (NSGA-II); see provenance}
 - name: LHF_sterno-tergo-trochanter_extensor_b
-  max_isometric_force: {value: 203.0075349682031, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  max_contraction_velocity: {value: 28.92750236482142, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  optimal_fiber_length: {value: 0.10842365487303854, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  tendon_slack_length: {value: 0.0655968521597158, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  max_isometric_force: {value: 82.73410514962812, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  max_contraction_velocity: {value: 26.619257613256142, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  optimal_fiber_length: {value: 0.08976257168487939, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  tendon_slack_length: {value: 0.059287196783852456, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
   path:
   - name: LHF_sterno-tergo-trochanter_extensor_b_p1
     body: LHCoxa
@@ -160,52 +162,52 @@ muscles:
     pos: [-0.042679019, -0.024908206, -0.164059131]
   - name: LHF_sterno-tergo-trochanter_extensor_b_p322
     body: LHFemur
-    pos: [-0.0006294308722471853, -0.019621539821016134, 0.04926506241891207]
+    pos: [0.008921141939753359, -0.014890394685994342, 0.053192274863900456]
   provenance: {kind: fitted, source: flycompile fit (NSGA-II); see provenance}
 - name: LHF_accesory_trochanter_flexor
-  max_isometric_force: {value: 40.87786086106765, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  max_contraction_velocity: {value: 83.93088937335853, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  optimal_fiber_length: {value: 0.05048167507076488, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  tendon_slack_length: {value: 0.08930022562089804, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  max_isometric_force: {value: 15.367787036167977, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  max_contraction_velocity: {value: 86.73622931396378, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  optimal_fiber_length: {value: 0.038194791010224334, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  tendon_slack_length: {value: 0.10090215340124924, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
   path:
   - name: LHF_roll_f_p1
     body: LHCoxa
     pos: [-0.021037582, 0.046470175, -0.094508699]
   - name: LHF_roll_f_p222
     body: LHFemur
-    pos: [-0.001595850027231744, -0.027100871232353066, -0.023114896884333772]
+    pos: [-0.0016500332970367042, -0.027694280917800122, -0.020131606854541587]
   provenance: {kind: fitted, source: flycompile fit (NSGA-II); see provenance}
 - name: LHF_trochanter_extensor
-  max_isometric_force: {value: 71.34828460126866, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  max_contraction_velocity: {value: 119.36931127882579, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  optimal_fiber_length: {value: 0.046857182114087424, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  tendon_slack_length: {value: 0.00967829270284367, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  max_isometric_force: {value: 61.456543832270754, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  max_contraction_velocity: {value: 48.28425219663112, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  optimal_fiber_length: {value: 0.04384987895942705, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  tendon_slack_length: {value: 0.00844350825075112, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
   path:
   - name: LHF_roll_e_p1
     body: LHCoxa
     pos: [-0.041883161, 0.03271575, -0.154451329]
   - name: LHF_roll_e_p222
     body: LHFemur
-    pos: [0.006472588059154971, 0.019017741858350208, 0.010541971238087575]
+    pos: [0.00438247195794985, 0.014030356927346598, 0.009585979880386397]
   provenance: {kind: fitted, source: flycompile fit (NSGA-II); see provenance}
 - name: LHF_trochanter_flexor_a
-  max_isometric_force: {value: 60.17001087287062, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  max_contraction_velocity: {value: 214.3860896821388, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  optimal_fiber_length: {value: 0.14232185659664712, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  tendon_slack_length: {value: 0.009855989709534324, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  max_isometric_force: {value: 40.322640702228924, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  max_contraction_velocity: {value: 211.04292884488856, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  optimal_fiber_length: {value: 0.1435212575696789, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  tendon_slack_length: {value: 0.0092859640720982, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
   path:
   - name: LHF_flexa_p1
     body: LHCoxa
     pos: [0.035688972, 0.014148592, -0.025520941]
   - name: LHF_flexa_p222
     body: LHFemur
-    pos: [-0.013611688544537266, -0.017325493286870518, -0.046170154106271025]
+    pos: [-0.006690399951829732, -0.023409702722601317, -0.04314013092938285]
   provenance: {kind: fitted, source: flycompile fit (NSGA-II); see provenance}
 - name: LHTibia_flex_93434
-  max_isometric_force: {value: 124.5144922607536, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  max_contraction_velocity: {value: 57.15145075139785, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  optimal_fiber_length: {value: 0.5483760157588836, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  tendon_slack_length: {value: 0.06413441835893527, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  max_isometric_force: {value: 122.83117336280463, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  max_contraction_velocity: {value: 65.75119574433036, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  optimal_fiber_length: {value: 0.566958060758173, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  tendon_slack_length: {value: 0.07963037483314059, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
   path:
   - name: bifemlh_r-P1
     body: LHFemur
@@ -215,13 +217,13 @@ muscles:
     pos: [0.0034666, 0.014438929, -0.81559322]
   - name: pp21995
     body: LHTibia
-    pos: [-0.010291122360502596, 0.010426964517014971, -0.018173977745191305]
+    pos: [-0.010191470636654404, 0.00875610287717192, -0.018391539920627566]
   provenance: {kind: fitted, source: flycompile fit (NSGA-II); see provenance}
 - name: LHTibia_extensor_93932
-  max_isometric_force: {value: 410.27221505275844, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  max_contraction_velocity: {value: 33.62079065060243, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  optimal_fiber_length: {value: 0.4335768300774103, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
-  tendon_slack_length: {value: 0.1855813186515012, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  max_isometric_force: {value: 158.25980345525505, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  max_contraction_velocity: {value: 56.703123408745085, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  optimal_fiber_length: {value: 0.42887271698192, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
+  tendon_slack_length: {value: 0.15761671179395892, provenance: fitted, source: flycompile fit (NSGA-II); see provenance}
   path:
   - name: bifemlh_r-P1
     body: LHFemur
@@ -231,128 +233,97 @@ muscles:
     pos: [0.045991045, -0.003039947, -0.872591068]
   - name: pp21995
     body: LHTibia
-    pos: [0.03814689032408887, 0.0012056993347536148, -0.0014526656115580769]
+    pos: [0.03819185058883176, 0.007065302861737151, 0.0018865690504572073]
   provenance: {kind: fitted, source: flycompile fit (NSGA-II); see provenance}
 joints:
 - name: thorax_coxa
   dofs:
   - name: joint_LHCoxa_yaw
     axis: [1.0, 0.0, 0.0]
-    range: [-0.286614, 0.593487]
-    default: 0.019765
+    range: [-0.243189, 0.52057]
+    default: 0.06495
     positive: abduction
     clamped: true
     stiffness: {value: 0.4, provenance: estimated, source: 'copied from the foreleg (the paper''s MuJoCo variants, the same
         on every DoF)'}
-    spring_ref: 0.019765
+    spring_ref: 0.06495
     damping: {value: 0.02, provenance: estimated, source: copied from the foreleg (the paper's MuJoCo variants)}
     armature: {value: !!float '5e-05', provenance: derived, source: the armature the fit ran with (flycompile run fit --set
         armature=5e-05; flycompile/model/passive.py)}
-    provenance: {kind: estimated, source: 'range = recorded range -6.4..24.0 deg widened by 10.0 deg each side (max(10 deg,
+    provenance: {kind: estimated, source: 'range = recorded range -3.9..19.8 deg widened by 10.0 deg each side (max(10 deg,
         25 % of the span)) from IK of walking_df3d_210902_PR_fly1_pose3d.csv (DeepFly3D tethered walking, NeuroMechFly v2-aligned):
-        LH and RH (mirrored), 200 frames (LH 100, RH 100), CTr yaw held at 0; frames inside: LH 100/100, RH 100/100; no literature
-        range found for this DoF (NeuroMechFly v2''s leg joints are unlimited: source/nmf_legs_LF_LM_LH.json); default = the
-        LH frame nearest its median pose'}
+        LH and RH (mirrored), 200 frames (LH 100, RH 100), CTr yaw and roll not DoFs of this leg (1-DoF CTr, see the CTr joint);
+        frames inside: LH 100/100, RH 100/100; no literature range found for this DoF (NeuroMechFly v2''s leg joints are unlimited:
+        source/nmf_legs_LF_LM_LH.json); default = the LH frame nearest its median pose'}
   - name: joint_LHCoxa_pitch
     axis: [0.0, 1.0, 0.0]
-    range: [-0.242725, 0.551299]
-    default: 0.206616
+    range: [-0.266466, 0.671582]
+    default: 0.1755
     positive: remotion
     clamped: true
     stiffness: {value: 0.4, provenance: estimated, source: 'copied from the foreleg (the paper''s MuJoCo variants, the same
         on every DoF)'}
-    spring_ref: 0.206616
+    spring_ref: 0.1755
     damping: {value: 0.02, provenance: estimated, source: copied from the foreleg (the paper's MuJoCo variants)}
     armature: {value: !!float '5e-05', provenance: derived, source: the armature the fit ran with (flycompile run fit --set
         armature=5e-05; flycompile/model/passive.py)}
-    provenance: {kind: estimated, source: 'range = recorded range -3.9..21.6 deg widened by 10.0 deg each side (max(10 deg,
+    provenance: {kind: estimated, source: 'range = recorded range -5.3..28.5 deg widened by 10.0 deg each side (max(10 deg,
         25 % of the span)) from IK of walking_df3d_210902_PR_fly1_pose3d.csv (DeepFly3D tethered walking, NeuroMechFly v2-aligned):
-        LH and RH (mirrored), 200 frames (LH 100, RH 100), CTr yaw held at 0; frames inside: LH 100/100, RH 100/100; no literature
-        range found for this DoF (NeuroMechFly v2''s leg joints are unlimited: source/nmf_legs_LF_LM_LH.json); default = the
-        LH frame nearest its median pose'}
+        LH and RH (mirrored), 200 frames (LH 100, RH 100), CTr yaw and roll not DoFs of this leg (1-DoF CTr, see the CTr joint);
+        frames inside: LH 100/100, RH 100/100; no literature range found for this DoF (NeuroMechFly v2''s leg joints are unlimited:
+        source/nmf_legs_LF_LM_LH.json); default = the LH frame nearest its median pose'}
   - name: joint_LHCoxa_roll
     axis: [0.0, 0.0, 1.0]
-    range: [1.48105, 2.932412]
-    default: 2.539769
+    range: [1.482176, 2.922522]
+    default: 2.523846
     positive: posterior rotation
     clamped: true
     stiffness: {value: 0.4, provenance: estimated, source: 'copied from the foreleg (the paper''s MuJoCo variants, the same
         on every DoF)'}
-    spring_ref: 2.539769
+    spring_ref: 2.523846
     damping: {value: 0.02, provenance: estimated, source: copied from the foreleg (the paper's MuJoCo variants)}
     armature: {value: !!float '5e-05', provenance: derived, source: the armature the fit ran with (flycompile run fit --set
         armature=5e-05; flycompile/model/passive.py)}
-    provenance: {kind: estimated, source: 'range = recorded range 98.7..154.2 deg widened by 13.9 deg each side (max(10 deg,
+    provenance: {kind: estimated, source: 'range = recorded range 98.7..153.7 deg widened by 13.8 deg each side (max(10 deg,
         25 % of the span)) from IK of walking_df3d_210902_PR_fly1_pose3d.csv (DeepFly3D tethered walking, NeuroMechFly v2-aligned):
-        LH and RH (mirrored), 200 frames (LH 100, RH 100), CTr yaw held at 0; frames inside: LH 100/100, RH 100/100; no literature
-        range found for this DoF (NeuroMechFly v2''s leg joints are unlimited: source/nmf_legs_LF_LM_LH.json); default = the
-        LH frame nearest its median pose'}
+        LH and RH (mirrored), 200 frames (LH 100, RH 100), CTr yaw and roll not DoFs of this leg (1-DoF CTr, see the CTr joint);
+        frames inside: LH 100/100, RH 100/100; no literature range found for this DoF (NeuroMechFly v2''s leg joints are unlimited:
+        source/nmf_legs_LF_LM_LH.json); default = the LH frame nearest its median pose'}
 - name: coxa_trochanter
   dofs:
-  - name: joint_LHTrochanter_yaw
-    axis: [1.0, 0.0, 0.0]
-    range: [-1.196123462858196, 0.2745329227187855]
-    default: 0.0
-    positive: femur anterior swing
-    clamped: true
-    stiffness: {value: 0.4, provenance: estimated, source: 'copied from the foreleg (the paper''s MuJoCo variants, the same
-        on every DoF)'}
-    spring_ref: 0.0
-    damping: {value: 0.02, provenance: estimated, source: copied from the foreleg (the paper's MuJoCo variants)}
-    armature: {value: !!float '5e-05', provenance: derived, source: the armature the fit ran with (flycompile run fit --set
-        armature=5e-05; flycompile/model/passive.py)}
-    provenance: {kind: estimated, source: 'range copied from the foreleg''s (paper) CTr yaw; default 0: NeuroMechFly v2''s
-        2-DoF CTr has no yaw, and the recordings cannot determine it (held at 0 in the IK); no literature range found'}
   - name: joint_LHTrochanter_pitch
     axis: [0.0, 1.0, 0.0]
-    range: [-2.972218, -0.73124]
-    default: -1.880428
+    range: [-2.975187, -0.718031]
+    default: -1.880647
     positive: extension
     clamped: true
     stiffness: {value: 0.4, provenance: estimated, source: 'copied from the foreleg (the paper''s MuJoCo variants, the same
         on every DoF)'}
-    spring_ref: -1.880428
+    spring_ref: -1.880647
     damping: {value: 0.02, provenance: estimated, source: copied from the foreleg (the paper's MuJoCo variants)}
     armature: {value: !!float '5e-05', provenance: derived, source: the armature the fit ran with (flycompile run fit --set
         armature=5e-05; flycompile/model/passive.py)}
-    provenance: {kind: estimated, source: 'range = recorded range -148.9..-63.3 deg widened by 21.4 deg each side (max(10
+    provenance: {kind: estimated, source: 'range = recorded range -148.9..-62.7 deg widened by 21.6 deg each side (max(10
         deg, 25 % of the span)) from IK of walking_df3d_210902_PR_fly1_pose3d.csv (DeepFly3D tethered walking, NeuroMechFly
-        v2-aligned): LH and RH (mirrored), 200 frames (LH 100, RH 100), CTr yaw held at 0; frames inside: LH 100/100, RH 100/100;
-        no literature range found for this DoF (NeuroMechFly v2''s leg joints are unlimited: source/nmf_legs_LF_LM_LH.json);
-        default = the LH frame nearest its median pose'}
-  - name: joint_LHTrochanter_roll
-    axis: [0.0, 0.0, 1.0]
-    range: [-0.562297, 0.400283]
-    default: 0.07002
-    positive: anterior rotation
-    clamped: true
-    stiffness: {value: 0.4, provenance: estimated, source: 'copied from the foreleg (the paper''s MuJoCo variants, the same
-        on every DoF)'}
-    spring_ref: 0.07002
-    damping: {value: 0.02, provenance: estimated, source: copied from the foreleg (the paper's MuJoCo variants)}
-    armature: {value: !!float '5e-05', provenance: derived, source: the armature the fit ran with (flycompile run fit --set
-        armature=5e-05; flycompile/model/passive.py)}
-    provenance: {kind: estimated, source: 'range = recorded range -22.2..12.9 deg widened by 10.0 deg each side (max(10 deg,
-        25 % of the span)) from IK of walking_df3d_210902_PR_fly1_pose3d.csv (DeepFly3D tethered walking, NeuroMechFly v2-aligned):
-        LH and RH (mirrored), 200 frames (LH 100, RH 100), CTr yaw held at 0; frames inside: LH 100/100, RH 100/100; no literature
-        range found for this DoF (NeuroMechFly v2''s leg joints are unlimited: source/nmf_legs_LF_LM_LH.json); default = the
-        LH frame nearest its median pose'}
+        v2-aligned): LH and RH (mirrored), 200 frames (LH 100, RH 100), CTr yaw and roll not DoFs of this leg (1-DoF CTr,
+        see the CTr joint); frames inside: LH 100/100, RH 100/100; no literature range found for this DoF (NeuroMechFly v2''s
+        leg joints are unlimited: source/nmf_legs_LF_LM_LH.json); default = the LH frame nearest its median pose'}
 - name: femur_tibia
   dofs:
   - name: joint_LHTibia_pitch
     axis: [0.0, 1.0, 0.0]
-    range: [0.861453, 3.020316]
-    default: 2.086397
+    range: [0.864355, 3.020002]
+    default: 2.086901
     positive: flexion
     clamped: true
     stiffness: {value: 0.4, provenance: estimated, source: 'copied from the foreleg (the paper''s MuJoCo variants, the same
         on every DoF)'}
-    spring_ref: 2.086397
+    spring_ref: 2.086901
     damping: {value: 0.02, provenance: estimated, source: copied from the foreleg (the paper's MuJoCo variants)}
     armature: {value: !!float '5e-05', provenance: derived, source: the armature the fit ran with (flycompile run fit --set
         armature=5e-05; flycompile/model/passive.py)}
-    provenance: {kind: estimated, source: 'range = recorded range 70.0..152.4 deg widened by 20.6 deg each side (max(10 deg,
+    provenance: {kind: estimated, source: 'range = recorded range 70.1..152.4 deg widened by 20.6 deg each side (max(10 deg,
         25 % of the span)) from IK of walking_df3d_210902_PR_fly1_pose3d.csv (DeepFly3D tethered walking, NeuroMechFly v2-aligned):
-        LH and RH (mirrored), 200 frames (LH 100, RH 100), CTr yaw held at 0; frames inside: LH 100/100, RH 100/100; no literature
-        range found for this DoF (NeuroMechFly v2''s leg joints are unlimited: source/nmf_legs_LF_LM_LH.json); default = the
-        LH frame nearest its median pose'}
+        LH and RH (mirrored), 200 frames (LH 100, RH 100), CTr yaw and roll not DoFs of this leg (1-DoF CTr, see the CTr joint);
+        frames inside: LH 100/100, RH 100/100; no literature range found for this DoF (NeuroMechFly v2''s leg joints are unlimited:
+        source/nmf_legs_LF_LM_LH.json); default = the LH frame nearest its median pose'}

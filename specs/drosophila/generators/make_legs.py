@@ -967,7 +967,8 @@ RIGHT = "^(thorax_coxa|coxa_trochanter|femur_tibia|ThC|CTr|FTi|TiTa|Claw)$"
 
 
 #: the fitted legs composed by fly_fitted.yaml: the foreleg refit (issue 17) and the walking fits of the middle and
-#: hind legs (issue 18), each a `flycompile run fit` output (results/fit_foreleg_refit, fit_midleg, fit_hindleg)
+#: hind legs (issue 18), each a `flycompile run fit` output (results/fit_foreleg_refit, fit_midleg_sym,
+#: fit_hindleg_hinge_both)
 FITTED = {"F": "foreleg_refit.yaml", "M": "midleg_fitted.yaml", "H": "hindleg_fitted.yaml"}
 
 
@@ -981,9 +982,11 @@ def fly_text(files=None) -> str:
         about = [
             "# The fitted fly: fly.yaml with every leg's fitted muscles. The foreleg is the refit of the paper's",
             f"# foreleg ({files['F']}: walking and grooming, results/fit_foreleg_refit/); the middle and hind legs",
-            f"# are their homology estimates fitted on the DeepFly3D walking of the left leg, the right leg held out",
-            f"# ({files['M']}, {files['H']}: results/fit_midleg/, results/fit_hindleg/, whose READMEs give the",
-            "# held-out figures and the capacity analysis). The fitted parameters are estimates, as their specs say.",
+            "# are their homology estimates fitted on the DeepFly3D walking: the middle leg on the left leg, the right",
+            "# one held out; the hind leg on the first half second of both hind legs, the rest held out",
+            f"# ({files['M']}, {files['H']}: results/fit_midleg_sym/, results/fit_hindleg_hinge_both/, whose READMEs",
+            "# give the held-out figures and the capacity analysis). The fitted parameters are estimates, as their",
+            "# specs say.",
         ]
         name, what = "drosophila_fly_fitted", (
             "the refit foreleg and the middle and hind legs' homology estimates fitted on walking (their specs and "
