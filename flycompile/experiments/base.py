@@ -99,6 +99,9 @@ class Experiment:
     #: files and folders of ``outdir`` a resumed run continues from (kept from a killed run's staging folder,
     #: hard-linked from a finished run's folder); replaced by the run, never modified in place
     resume_files: ClassVar[tuple[str, ...]] = ()
+    #: settings naming a file the run writes (e.g. fit's ``fitted_spec``): not inputs, so one inside ``outdir`` (left
+    #: there by the previous run) is not refused by :func:`~flycompile.results.folder.check_inputs`
+    output_settings: ClassVar[tuple[str, ...]] = ()
 
     def check_needs(self) -> None:
         """Raise a FlycompileError naming every backend in ``needs`` that is not registered (and the ones that are),
@@ -179,7 +182,8 @@ class Experiment:
 
         if isinstance(outdir, ResultsFolder):
             return self._run_in(model, cfg, seed, outdir, write_report)
-        check_inputs(outdir, {"spec": getattr(model, "source", None), **cfg.model_dump(mode="json")}, what=self.name)
+        check_inputs(outdir, {"spec": getattr(model, "source", None), **cfg.model_dump(mode="json")}, what=self.name,
+                     outputs=self.output_settings)
         with open_folder(outdir, what=f"flycompile run {self.name}", resume=bool(getattr(cfg, "resume", False)),
                          resume_files=self.resume_files, overwrite=overwrite) as folder:
             try:

@@ -210,6 +210,7 @@ class Fit(Experiment):
     needs = ("mjcf",)
     extras = ("pymoo",)
     resume_files = ("checkpoints",)  # checkpoints/<group>.npz: what `resume: true` continues from
+    output_settings = ("fitted_spec",)  # written (into the staging folder when inside outdir), never read
 
     #: test hook: called as ``callback(group, generation)`` after each checkpoint (may raise to stop the run)
     callback = None

@@ -248,10 +248,12 @@ def check_target(target: str | Path, *, overwrite: bool = False) -> None:
                               "or pass --overwrite to replace this one (its files are deleted when the run finishes)")
 
 
-def check_inputs(target: str | Path, settings, *, what: str = "run") -> None:
+def check_inputs(target: str | Path, settings, *, what: str = "run", outputs: Iterable[str] = ()) -> None:
     """Refuse a setting naming an existing file or folder inside ``target``: the run replaces the folder as a
     whole, so an input read from it (e.g. ``imitate --evaluate`` of a checkpoint of the folder it writes into, a
-    replay of a motion file of an earlier run's folder) would be deleted with the old results."""
+    replay of a motion file of an earlier run's folder) would be deleted with the old results.  ``outputs``: the
+    top-level settings that name a file the run writes (fit's ``fitted_spec``, written into the staging folder by
+    :func:`into_staging`): the previous run's file there is not an input."""
     try:
         root = Path(target).resolve()
     except OSError:  # pragma: no cover
@@ -269,7 +271,10 @@ def check_inputs(target: str | Path, settings, *, what: str = "run") -> None:
         elif isinstance(v, str) and v and len(v) < 4096:
             yield key, v
 
+    skip = set(outputs)
     for key, v in walk("", settings):
+        if key in skip:
+            continue
         try:
             p = Path(v).expanduser()
             if not p.exists():

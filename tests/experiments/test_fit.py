@@ -264,7 +264,7 @@ def test_fit_with_an_armature_override_writes_it_into_the_fitted_spec(model, tmp
 def test_a_fitted_spec_inside_the_results_folder_survives_the_run(model, tmp_path, monkeypatch):
     """fitted_spec=OUTDIR/x.yaml: the run's folder is swapped in when it finishes, so the spec is written into the
     staging folder that becomes OUTDIR (it was written into OUTDIR and deleted by the swap); its `extends` still
-    reaches the base spec, and summary.json names it where it is."""
+    reaches the base spec, and summary.json names it where it is; a rerun into OUTDIR is not refused."""
     from flycompile.experiments.fit import Fit
 
     monkeypatch.chdir(tmp_path)
@@ -274,6 +274,11 @@ def test_a_fitted_spec_inside_the_results_folder_survives_the_run(model, tmp_pat
     assert spec.is_file() and (tmp_path / "out" / "foreleg_fitted_right.yaml").is_file()
     assert Path(res.summary["fitted_spec"]).resolve() == spec.resolve()
     assert load_model(spec).dof_names == model.dof_names
+    # the rerun of the same command: the previous run's fitted spec in OUTDIR is an output, not an input it refuses
+    spec.write_text("# the previous run's\n" + spec.read_text())
+    Fit().run(model, config=_cfg(warmup_generations=1, finetune_generations=0, fitted_spec="out/foreleg_fitted.yaml"),
+              seed=3, outdir=Path("out"))
+    assert spec.is_file() and "# the previous run's" not in spec.read_text()
 
 
 @pytest.mark.parametrize("armature", [None, 5e-5])

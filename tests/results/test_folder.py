@@ -133,6 +133,37 @@ def test_an_input_inside_the_output_folder_is_refused(tmp_path):
     Writes().run(MODEL, config={"input": str(out / "checkpoints" / "state.txt")}, outdir=out / "ev")  # beside: fine
 
 
+
+def test_an_output_setting_inside_the_output_folder_is_not_refused(tmp_path):
+    """A setting the experiment declares an output (fit's fitted_spec) names a file the previous run left in the
+    folder: a rerun is not refused, while the same path given as an input still is."""
+
+    class WritesOut(Writes):
+        output_settings = ("input",)
+
+    out = tmp_path / "res"
+    Writes().run(MODEL, outdir=out)
+    WritesOut().run(MODEL, config={"input": str(out / "a.txt")}, outdir=out)
+    with pytest.raises(FlycompileError, match=r"setting 'input' names"):
+        Writes().run(MODEL, config={"input": str(out / "a.txt")}, outdir=out)
+
+
+def test_into_staging_maps_paths_inside_the_target_only(tmp_path, monkeypatch):
+    """A path inside the target (given relative or absolute, or through a symlink to the target) goes to the same
+    place in the staging folder; any other path, or a folder that is not a staging folder, is left as it is."""
+    monkeypatch.chdir(tmp_path)
+    staging = rf.staging_path(Path("out"))
+    assert rf.into_staging("out/x.yaml", staging) == staging / "x.yaml"
+    assert rf.into_staging(tmp_path / "out" / "sub" / "x.yaml", staging) == staging / "sub" / "x.yaml"
+    assert rf.into_staging("out/../out/x.yaml", staging.resolve()) == staging.resolve() / "x.yaml"
+    assert rf.into_staging("elsewhere/x.yaml", staging) == Path("elsewhere/x.yaml")
+    assert rf.into_staging("outer/x.yaml", staging) == Path("outer/x.yaml")  # a name that only starts like it
+    assert rf.into_staging("out/x.yaml", Path("out")) == Path("out/x.yaml")  # not a staging folder
+    (tmp_path / "out").mkdir()
+    (tmp_path / "link").symlink_to(tmp_path / "out")
+    assert rf.into_staging("link/x.yaml", staging) == staging / "x.yaml"
+
+
 def _hold_lock(target: Path, then: str) -> subprocess.Popen:
     code = ("import os, signal, sys, time\nfrom flycompile.results.folder import FolderLock\n"
             f"lock = FolderLock({str(target)!r}, 'the holder').acquire()\nprint('locked', flush=True)\n"
