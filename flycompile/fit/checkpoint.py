@@ -229,6 +229,8 @@ def run_settings(config, group: str, *, run_seed, joint_seed: int, model: dict, 
     d = config.model_dump(mode="json")
     out = {k: v for k, v in d.items() if k not in NEUTRAL and k not in
            ("joints", "population", "mutation", "crossover", "walking", "grooming", "ranges")}
+    if out.get("feasibility_margin") == 1.0:  # recorded only when used, so checkpoints made before it resume
+        del out["feasibility_margin"]
     # each range on its own (as Ranges reads them, defaults included), so a message names only the one that changed
     out.update({f"ranges.{k}": v for k, v in Ranges.model_validate(config.ranges).model_dump(mode="json").items()})
     out[f"population.{group}"] = int(config.population.get(group, 100))

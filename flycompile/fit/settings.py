@@ -196,7 +196,7 @@ class FitSettings(CoreSimSettings):
         "summed over walking and grooming. 0 when every frame is feasible; it rewards muscles strong enough for the "
         "poses without reserves, which 1 − r and MSE see only through the tracking error")
     feasibility_margin: float = Field(
-        default=1.0, ge=1.0, description="with objectives 'paper+feasibility': the deficit scored is that of muscles "
+        default=1.0, ge=1.0, allow_inf_nan=False, description="with objectives 'paper+feasibility': the deficit scored is that of muscles "
         "1/feasibility_margin as strong (active force scaled, passive forces kept), so the fit prefers muscles with "
         "that much strength in reserve on its windows, for poses and speeds they did not see. 1: the muscles as they "
         "are. The activations that drive the simulation are the muscles' own either way")
@@ -230,7 +230,8 @@ class FitSettings(CoreSimSettings):
     @field_validator("feasibility_margin")
     @classmethod
     def _margin_needs_the_objective(cls, v, info):
-        if v != 1.0 and info.data.get("objectives") != "paper+feasibility":
+        # `objectives` is declared above, so info.data has it unless it was invalid itself (then that is the error)
+        if v != 1.0 and "objectives" in info.data and info.data["objectives"] != "paper+feasibility":
             raise ValueError(f"feasibility_margin={v} scores the feasibility objective, which objectives="
                              f"{info.data.get('objectives')!r} does not have: set objectives=paper+feasibility")
         return v

@@ -149,6 +149,8 @@ def test_a_feasibility_margin_needs_the_feasibility_objective():
     with pytest.raises(ValueError, match="objectives=paper\\+feasibility"):
         FitConfig.model_validate(_cfg(feasibility_margin=1.5))
     assert FitConfig.model_validate(_cfg(feasibility_margin=1.5, objectives="paper+feasibility")).feasibility_margin == 1.5
+    with pytest.raises(ValueError, match="finite"):  # 1/inf: no active force at all
+        FitConfig.model_validate(_cfg(feasibility_margin="inf", objectives="paper+feasibility"))
 
 
 def test_failing_candidates_are_penalised_and_reported(model):

@@ -48,6 +48,8 @@ def _ck(settings, generation=2):
     ({"ranges": {"via_half_width_mm": 0.01}}, ("ranges.via_half_width_mm: the checkpoint's run used 0, this resume "
                                               "has 0.01")),
     ({"grooming": [{"motion": str(WALK), "start_s": 0.1}]}, 'grooming: the checkpoint\'s run used [{"duration_s": 0.5'),
+    ({"objectives": "paper+feasibility", "feasibility_margin": 2.0},
+     "feasibility_margin: the checkpoint's run used (not set), this resume has 2"),
 ])
 def test_a_setting_that_changes_the_answer_is_refused(change, shown):
     base = {"population": {"FTi": 6}, "warmup_generations": 1, "finetune_generations": 1}
@@ -70,6 +72,16 @@ def test_neutral_settings_and_other_joints_entries_may_change():
 
     spelt = _settings(FitSettings(**base, ranges=Ranges().model_dump()))
     checkpoint.check_resume("ck.npz", _ck(rec), spelt)
+
+
+def test_a_checkpoint_made_before_feasibility_margin_resumes_with_the_default():
+    """feasibility_margin is recorded only when it is not 1 (the muscles as they are), so a checkpoint whose settings
+    do not name it (made before the setting existed) resumes with the default, and a margin is recorded."""
+    base = {"population": {"FTi": 6}, "warmup_generations": 1, "finetune_generations": 1,
+            "objectives": "paper+feasibility"}
+    old = {k: v for k, v in _settings(FitSettings(**base)).items() if k != "feasibility_margin"}
+    checkpoint.check_resume("ck.npz", _ck(old), _settings(FitSettings(**base)))  # no error
+    assert _settings(FitSettings(**base, feasibility_margin=1.5))["feasibility_margin"] == 1.5
 
 
 def test_the_model_digest_is_the_content_not_the_path(tmp_path):
