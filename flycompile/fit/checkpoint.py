@@ -68,6 +68,9 @@ NEUTRAL = ("progress", "plots", "report", "workers", "scheduler", "resume", "fit
            # a cross-validated run checkpoints each fold as a fit of its own (cv: null) whose walking and grooming
            # windows are the fold's training bouts: a changed `cv` is named through them
            "cv")
+#: settings added after checkpoints of this format were first written, with the value a checkpoint that does not
+#: record them ran with (the default): such a checkpoint resumes with it
+ADDED = {"feasibility_margin": 1.0}
 #: the budget: checked by :func:`budget_extends`, not by equality
 BUDGET = ("warmup_generations", "finetune_generations")
 _KEYS = ("format", "pymoo", "group", "generation", "n_evals", "X", "F", "rank", "crowding", "rng", "history",
@@ -229,8 +232,6 @@ def run_settings(config, group: str, *, run_seed, joint_seed: int, model: dict, 
     d = config.model_dump(mode="json")
     out = {k: v for k, v in d.items() if k not in NEUTRAL and k not in
            ("joints", "population", "mutation", "crossover", "walking", "grooming", "ranges")}
-    if out.get("feasibility_margin") == 1.0:  # recorded only when used, so checkpoints made before it resume
-        del out["feasibility_margin"]
     # each range on its own (as Ranges reads them, defaults included), so a message names only the one that changed
     out.update({f"ranges.{k}": v for k, v in Ranges.model_validate(config.ranges).model_dump(mode="json").items()})
     out[f"population.{group}"] = int(config.population.get(group, 100))
@@ -282,6 +283,7 @@ def check_resume(path, ck: dict, current: dict) -> None:
     if not isinstance(recorded, dict):
         raise FlycompileError(f"{path}: the checkpoint records no settings, so this resume cannot check that it "
                               f"continues the same fit. {_fix(path)}")
+    recorded = {**ADDED, **recorded}
     ignore = BUDGET if budget_extends(recorded, current, ck["generation"]) else ()
     done = ck["generation"]
     refuse_changed(f"fit: resume of joint {ck['group']} ({done} generation{'s' if done != 1 else ''} done)",

@@ -49,7 +49,7 @@ def _ck(settings, generation=2):
                                               "has 0.01")),
     ({"grooming": [{"motion": str(WALK), "start_s": 0.1}]}, 'grooming: the checkpoint\'s run used [{"duration_s": 0.5'),
     ({"objectives": "paper+feasibility", "feasibility_margin": 2.0},
-     "feasibility_margin: the checkpoint's run used (not set), this resume has 2"),
+     "feasibility_margin: the checkpoint's run used 1, this resume has 2"),
 ])
 def test_a_setting_that_changes_the_answer_is_refused(change, shown):
     base = {"population": {"FTi": 6}, "warmup_generations": 1, "finetune_generations": 1}
@@ -75,13 +75,14 @@ def test_neutral_settings_and_other_joints_entries_may_change():
 
 
 def test_a_checkpoint_made_before_feasibility_margin_resumes_with_the_default():
-    """feasibility_margin is recorded only when it is not 1 (the muscles as they are), so a checkpoint whose settings
-    do not name it (made before the setting existed) resumes with the default, and a margin is recorded."""
+    """A checkpoint whose settings do not name feasibility_margin (made before the setting existed) ran with the
+    muscles as they are: it resumes with the default, and is refused with another margin, naming it."""
     base = {"population": {"FTi": 6}, "warmup_generations": 1, "finetune_generations": 1,
             "objectives": "paper+feasibility"}
     old = {k: v for k, v in _settings(FitSettings(**base)).items() if k != "feasibility_margin"}
     checkpoint.check_resume("ck.npz", _ck(old), _settings(FitSettings(**base)))  # no error
-    assert _settings(FitSettings(**base, feasibility_margin=1.5))["feasibility_margin"] == 1.5
+    with pytest.raises(FlycompileError, match="feasibility_margin: the checkpoint's run used 1, this resume has 1.5"):
+        checkpoint.check_resume("ck.npz", _ck(old), _settings(FitSettings(**base, feasibility_margin=1.5)))
 
 
 def test_the_model_digest_is_the_content_not_the_path(tmp_path):
