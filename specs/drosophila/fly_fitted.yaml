@@ -10,7 +10,7 @@
 # held-out figures and the capacity analysis). The fitted parameters are estimates, as their specs say.
 flycompile: 1
 name: drosophila_fly_fitted
-description: "Drosophila melanogaster, six legs on the thorax (38 DoFs, 15 + 15 + 15 MTUs per side): the refit foreleg and the middle and hind legs' homology estimates fitted on walking (their specs and results/fit_*/README.md say how well they hold on the held-out right legs), right legs mirrored."
+description: "Drosophila melanogaster, six legs on the thorax (42 DoFs, 15 + 15 + 15 MTUs per side): the refit foreleg and the middle and hind legs' homology estimates fitted on walking (their specs and results/fit_*/README.md say how well they hold on the held-out right legs), right legs mirrored."
 units: {length: mm, mass: g, time: s, angle: rad, force: uN}
 gravity: [0.0, -9806.65, 0.0]
 credits: "Composed from foreleg_refit.yaml, midleg_fitted.yaml, hindleg_fitted.yaml (see their credits and NOTICE)."

@@ -298,6 +298,15 @@ def test_fly_is_composed_not_copied_and_reproducible():
     assert "include:" in text and "bodies:" not in text and all(f in text for f in mod.FITTED.values())
 
 
+@pytest.mark.parametrize("name", ["fly.yaml", "fly_fitted.yaml"])
+def test_the_fly_description_counts_its_own_dofs(name):
+    """The DoF count in fly.yaml's and fly_fitted.yaml's descriptions is that of the composed model (a fitted leg's
+    spec restates its joints, so it can have DoFs its generated spec no longer has)."""
+    m = flycompile.load_model(SPECS / name)
+    said = re.search(r"six legs on the thorax \((\d+) DoFs", m.description)
+    assert said and int(said.group(1)) == len(m.dofs), (said and said.group(1), len(m.dofs))
+
+
 def test_fly_has_six_legs(fly):
     assert leg_roots(fly) == [f"{s}{p}Coxa" for s in "LR" for p in "FMH"]
     assert len(fly.dofs) == 2 * (7 + 7 - len(NOT_DOFS["LM"]) + 7 - len(NOT_DOFS["LH"])) == 38 and len(fly.muscles) == 2 * (15 + N_MTU["LM"] + N_MTU["LH"])
