@@ -18,17 +18,18 @@ how), and the reasoning is in the comments of the written YAML.  What it does, p
 2. **DoF structure** (the decision, see ``DOF_NOTE``): NeuroMechFly's legs have a 2-DoF
    coxa-trochanter (pitch, roll) on a femur that includes the trochanter, and no trochanter
    body; the foreleg has the paper's 3-DoF CTr (yaw, pitch, roll) and a trochanter body.
-   These legs keep the foreleg's 7 DoFs and names (ThC yaw/pitch/roll about x/y/z, CTr
-   yaw/pitch/roll about x/y/z, FTi pitch about y), placed at NeuroMechFly's joint centres;
-   the CTr joint moves the femur (trochanter included), as in NeuroMechFly; the CTr yaw is the
-   one DoF NeuroMechFly does not have.
+   These legs keep the foreleg's DoFs and names (ThC yaw/pitch/roll about x/y/z, CTr
+   yaw/pitch/roll about x/y/z, FTi pitch about y), placed at NeuroMechFly's joint centres, except
+   the DoFs ``LOCKED`` takes away: the hind leg's CTr is a 1-DoF hinge (pitch; 5 DoFs, the
+   middle leg 7); the CTr joint moves the femur (trochanter included), as in NeuroMechFly; the
+   CTr yaw is the one DoF NeuroMechFly does not have.
 3. **Ranges and default pose** (estimated; ``leg_ranges.py``): inverse kinematics
    (``flycompile.experiments.ik``) of the keypoints of every recording the project has for the
    leg -- the DeepFly3D six-leg walking (``data/recordings``, NeuroMechFly-aligned), this leg and
-   its right-hand partner mirrored onto it -- with the CTr yaw held at 0 (NeuroMechFly's 2-DoF CTr,
-   so the pose is unique); range = the pooled recorded range widened by max(10 deg, 25 % of the
-   span) each side (no literature ranges found); default = this leg's own recorded frame nearest
-   its median pose; CTr yaw: the foreleg's range, default 0.
+   its right-hand partner mirrored onto it -- with the CTr yaw held at 0 where the leg has one
+   (NeuroMechFly's 2-DoF CTr, so the pose is unique); range = the pooled recorded range widened by
+   max(10 deg, 25 % of the span) each side (no literature ranges found); default = this leg's own
+   recorded frame nearest its median pose; CTr yaw: the foreleg's range, default 0.
 4. **Passive joint properties** copied from the foreleg (the paper's MuJoCo values, the same on
    every DoF), spring reference = the default pose: estimates.
 5. **Muscles by homology** (``HOMOLOGUES``: all 15 of the foreleg's; each DoF's drive both ways on the recorded
