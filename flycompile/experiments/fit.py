@@ -17,6 +17,9 @@ its names stay importable from here):
   mean static-optimisation deficit (per frame the largest torque the joint's muscles leave unmet, in units of the
   DoF's muscle capacity): a fit on the paper's terms alone sees muscles too weak for a pose only through the
   tracking error they cause, so it can pick a front whose held-out frames are mostly infeasible.
+  ``feasibility_margin`` m > 1 scores that deficit on muscles 1/m as strong (active forces scaled, passive kept;
+  the deficit then in units of the weakened capacity), for strength in reserve; the tracking terms keep the
+  muscles' own activations.
 * **Operators** (the paper's table, per joint ThC / CTr / FTi): population 120 / 40 / 300, mutation
   probability 0.7 / 0.7 / 0.5 (polynomial mutation), crossover probability 0.5 / 0.5 / 0.3 (SBX).
   **Curriculum**: ``warmup_generations`` with a conservative distribution index (``warmup_eta`` = 30:
