@@ -282,6 +282,19 @@ def test_leg_specs_are_what_make_legs_produces(tmp_path):
             f"specs/drosophila/{name} is stale: rerun python -m specs.drosophila.generators.make_legs"
 
 
+def test_the_lock_costs_the_specs_state_are_scripts_leg_dofs_measurement():
+    """make_legs.LOCK_COST_UM (written into hindleg.yaml's description) is results/leg_dofs/leg_dofs.json rounded:
+    the worst keypoint residual (median, p95 um) with the 3-DoF CTr and with the CTr yaw and roll held at 0."""
+    mod = generator("make_legs")
+    rec = json.loads((SPECS.parents[1] / "results" / "leg_dofs" / "leg_dofs.json").read_text())["legs"]
+    for leg, sides in mod.LOCK_COST_UM.items():
+        for side, (free, hinge) in sides.items():
+            got = [tuple(round(x) for x in rec[leg][way]["residual_um"][side]["worst"])
+                   for way in ("3-DoF CTr", "CTr yaw and roll held at 0")]
+            assert got == [tuple(free), tuple(hinge)], (leg, side, got)
+    assert set(mod.LOCKED) <= set(mod.LOCK_COST_UM)  # every lock has its measured cost
+
+
 # ----------------------------------------------------------------------------- the fly
 
 
