@@ -4,8 +4,8 @@
 
 For LM and LH, every recording side the project has (specs/drosophila/generators/leg_ranges.py: the
 DeepFly3D six-leg walking, the left leg's own keypoints and the right leg's mirrored onto it) is solved
-by IK on the spec's model (CTr yaw held at 0, only NeuroMechFly's branch bounded: the spec's ranges do
-not bound the solve), and each frame is tested against:
+by IK on the spec's model (CTr yaw held at 0 where the leg has one: the hind leg's CTr is a 1-DoF hinge; only
+NeuroMechFly's branch bounded: the spec's ranges do not bound the solve), and each frame is tested against:
 
 * ``before``: the ranges of midleg.yaml / hindleg.yaml at git revision REF (default: the branch point
   ``main``; read with ``git show``, only the ranges are used),
