@@ -68,6 +68,9 @@ NEUTRAL = ("progress", "plots", "report", "workers", "scheduler", "resume", "fit
            # a cross-validated run checkpoints each fold as a fit of its own (cv: null) whose walking and grooming
            # windows are the fold's training bouts: a changed `cv` is named through them
            "cv")
+#: settings added after checkpoints of this format were first written, with the value a checkpoint that does not
+#: record them ran with (the default): such a checkpoint resumes with it
+ADDED = {"feasibility_margin": 1.0}
 #: the budget: checked by :func:`budget_extends`, not by equality
 BUDGET = ("warmup_generations", "finetune_generations")
 _KEYS = ("format", "pymoo", "group", "generation", "n_evals", "X", "F", "rank", "crowding", "rng", "history",
@@ -234,8 +237,6 @@ def run_settings(config, group: str, *, run_seed, joint_seed: int, model: dict, 
     out[f"population.{group}"] = int(config.population.get(group, 100))
     out[f"mutation.{group}"] = float(config.mutation.get(group, 0.7))
     out[f"crossover.{group}"] = float(config.crossover.get(group, 0.5))
-    if out.get("feasibility_margin") == 1.0:  # its default, the behaviour before it existed: recorded only when set,
-        del out["feasibility_margin"]  # so checkpoints of earlier runs resume
     out["--seed"] = run_seed
     out[f"seed of {group} (drawn from --seed by its place in joints)"] = int(joint_seed)
     out["model"] = model
@@ -282,6 +283,7 @@ def check_resume(path, ck: dict, current: dict) -> None:
     if not isinstance(recorded, dict):
         raise FlycompileError(f"{path}: the checkpoint records no settings, so this resume cannot check that it "
                               f"continues the same fit. {_fix(path)}")
+    recorded = {**ADDED, **recorded}
     ignore = BUDGET if budget_extends(recorded, current, ck["generation"]) else ()
     done = ck["generation"]
     refuse_changed(f"fit: resume of joint {ck['group']} ({done} generation{'s' if done != 1 else ''} done)",

@@ -118,19 +118,18 @@ bodies:
 #   7-DoF hind leg the CTr muscles' side-effect drive left 63-68 % of the held-out walking frames infeasible
 #   without reserves, results/fit_hindleg_both/README.md).
 # Ranges (estimates): IK of walking_df3d_210902_PR_fly1_pose3d.csv (DeepFly3D tethered walking, NeuroMechFly
-#   v2-aligned): LH and RH (mirrored), 200 frames (LH 100, RH 100), CTr yaw and roll not DoFs of this leg
-#   (1-DoF CTr, see the CTr joint). A right leg's keypoints are reflected through the thorax's sagittal plane
-#   (y -> -y) and solved on this left leg's model: fly.yaml's right legs are these legs mirrored through that
-#   plane, which gives the mirror-image pose at the same joint angles (flycompile.spec.mirror), so the angles
-#   are those of the right leg's DoFs. Alignment as for the foreleg's motions (thorax axes, ThC onto ThC,
-#   segments scaled to this model), CTr yaw and roll not DoFs of this leg (1-DoF CTr, see the CTr joint),
-#   bounds only selecting NeuroMechFly v2's branch (CTr pitch within -200..0 deg; no frame reaches them),
-#   frame by frame (null space 'none'). Fit, worst keypoint residual: LH median 26.6 um, 95th percentile 43.6
-#   um; RH median 31.5 um, 95th percentile 57.3 um. Range = the pooled recorded range widened by max(10 deg,
-#   25 % of the span) each side; 200 of 200 frames have every DoF inside. No literature ranges were found for
-#   these DoFs (NeuroMechFly v2's MJCF leaves its leg joints unlimited: every joint of
-#   source/nmf_legs_LF_LM_LH.json has limited: false). Default pose (estimate) = frame 65 of the recording,
-#   the LH frame nearest its per-DoF median (normalised by its spans).
+#   v2-aligned): LH and RH (mirrored), 200 frames (LH 100, RH 100), no CTr yaw or roll (the 1-DoF CTr of the
+#   joints' note). A right leg's keypoints are reflected through the thorax's sagittal plane (y -> -y) and
+#   solved on this left leg's model: fly.yaml's right legs are these legs mirrored through that plane, which
+#   gives the mirror-image pose at the same joint angles (flycompile.spec.mirror), so the angles are those of
+#   the right leg's DoFs. Alignment as for the foreleg's motions (thorax axes, ThC onto ThC, segments scaled
+#   to this model), the pose unique with the 1-DoF CTr, bounds only selecting NeuroMechFly v2's branch (CTr
+#   pitch within -200..0 deg; no frame reaches them), frame by frame (null space 'none'). Fit, worst keypoint
+#   residual: LH median 26.6 um, 95th percentile 43.6 um; RH median 31.5 um, 95th percentile 57.3 um. Range =
+#   the pooled recorded range widened by max(10 deg, 25 % of the span) each side; 200 of 200 frames have every
+#   DoF inside. No literature ranges were found for these DoFs (NeuroMechFly v2's MJCF leaves its leg joints
+#   unlimited: every joint of source/nmf_legs_LF_LM_LH.json has limited: false). Default pose (estimate) =
+#   frame 65 of the recording, the LH frame nearest its per-DoF median (normalised by its spans).
 # joint_LHCoxa_yaw: recorded LH -3.9..9.3, RH 3.5..19.8 deg -> range -13.9..29.8, default 3.7 (inside: LH
 #   100/100, RH 100/100)
 # joint_LHCoxa_pitch: recorded LH -5.3..21.3, RH -1.9..28.5 deg -> range -15.3..38.5, default 10.1 (inside: LH
@@ -161,7 +160,7 @@ joints:
          spring_ref: 0.06495,
          damping: {value: 0.02, provenance: estimated, source: "copied from the foreleg (the paper's MuJoCo variants)"},
          armature: {value: 0.0005, provenance: estimated, source: "copied from the foreleg (the paper's MuJoCo variants)"},
-         provenance: {kind: estimated, source: "range = recorded range -3.9..19.8 deg widened by 10.0 deg each side (max(10 deg, 25 % of the span)) from IK of walking_df3d_210902_PR_fly1_pose3d.csv (DeepFly3D tethered walking, NeuroMechFly v2-aligned): LH and RH (mirrored), 200 frames (LH 100, RH 100), CTr yaw and roll not DoFs of this leg (1-DoF CTr, see the CTr joint); frames inside: LH 100/100, RH 100/100; no literature range found for this DoF (NeuroMechFly v2's leg joints are unlimited: source/nmf_legs_LF_LM_LH.json); default = the LH frame nearest its median pose"}}
+         provenance: {kind: estimated, source: "range = recorded range -3.9..19.8 deg widened by 10.0 deg each side (max(10 deg, 25 % of the span)) from IK of walking_df3d_210902_PR_fly1_pose3d.csv (DeepFly3D tethered walking, NeuroMechFly v2-aligned): LH and RH (mirrored), 200 frames (LH 100, RH 100), no CTr yaw or roll (the 1-DoF CTr of the joints' note); frames inside: LH 100/100, RH 100/100; no literature range found for this DoF (NeuroMechFly v2's leg joints are unlimited: source/nmf_legs_LF_LM_LH.json); default = the LH frame nearest its median pose"}}
       # positive = remotion: d(x of CTr)/dq < 0: the coxa tip moves posteriorly (-0.20 mm/rad at the default pose;
       #   the same sign over the whole range)
       # driven both ways on 100 % of 248 recorded walking frames (LH and RH, leg_coverage.py); median largest moment
@@ -175,7 +174,7 @@ joints:
          spring_ref: 0.1755,
          damping: {value: 0.02, provenance: estimated, source: "copied from the foreleg (the paper's MuJoCo variants)"},
          armature: {value: 0.0005, provenance: estimated, source: "copied from the foreleg (the paper's MuJoCo variants)"},
-         provenance: {kind: estimated, source: "range = recorded range -5.3..28.5 deg widened by 10.0 deg each side (max(10 deg, 25 % of the span)) from IK of walking_df3d_210902_PR_fly1_pose3d.csv (DeepFly3D tethered walking, NeuroMechFly v2-aligned): LH and RH (mirrored), 200 frames (LH 100, RH 100), CTr yaw and roll not DoFs of this leg (1-DoF CTr, see the CTr joint); frames inside: LH 100/100, RH 100/100; no literature range found for this DoF (NeuroMechFly v2's leg joints are unlimited: source/nmf_legs_LF_LM_LH.json); default = the LH frame nearest its median pose"}}
+         provenance: {kind: estimated, source: "range = recorded range -5.3..28.5 deg widened by 10.0 deg each side (max(10 deg, 25 % of the span)) from IK of walking_df3d_210902_PR_fly1_pose3d.csv (DeepFly3D tethered walking, NeuroMechFly v2-aligned): LH and RH (mirrored), 200 frames (LH 100, RH 100), no CTr yaw or roll (the 1-DoF CTr of the joints' note); frames inside: LH 100/100, RH 100/100; no literature range found for this DoF (NeuroMechFly v2's leg joints are unlimited: source/nmf_legs_LF_LM_LH.json); default = the LH frame nearest its median pose"}}
       # positive = posterior rotation: rotation about the coxa's long axis; d(x of FTi)/dq < 0: the femur tip moves
       #   posteriorly (-0.45 mm/rad at the default pose; the same sign over the whole range)
       # driven both ways on 100 % of 248 recorded walking frames (LH and RH, leg_coverage.py); median largest moment
@@ -189,7 +188,7 @@ joints:
          spring_ref: 2.523846,
          damping: {value: 0.02, provenance: estimated, source: "copied from the foreleg (the paper's MuJoCo variants)"},
          armature: {value: 0.0005, provenance: estimated, source: "copied from the foreleg (the paper's MuJoCo variants)"},
-         provenance: {kind: estimated, source: "range = recorded range 98.7..153.7 deg widened by 13.8 deg each side (max(10 deg, 25 % of the span)) from IK of walking_df3d_210902_PR_fly1_pose3d.csv (DeepFly3D tethered walking, NeuroMechFly v2-aligned): LH and RH (mirrored), 200 frames (LH 100, RH 100), CTr yaw and roll not DoFs of this leg (1-DoF CTr, see the CTr joint); frames inside: LH 100/100, RH 100/100; no literature range found for this DoF (NeuroMechFly v2's leg joints are unlimited: source/nmf_legs_LF_LM_LH.json); default = the LH frame nearest its median pose"}}
+         provenance: {kind: estimated, source: "range = recorded range 98.7..153.7 deg widened by 13.8 deg each side (max(10 deg, 25 % of the span)) from IK of walking_df3d_210902_PR_fly1_pose3d.csv (DeepFly3D tethered walking, NeuroMechFly v2-aligned): LH and RH (mirrored), 200 frames (LH 100, RH 100), no CTr yaw or roll (the 1-DoF CTr of the joints' note); frames inside: LH 100/100, RH 100/100; no literature range found for this DoF (NeuroMechFly v2's leg joints are unlimited: source/nmf_legs_LF_LM_LH.json); default = the LH frame nearest its median pose"}}
     provenance: {kind: literature,
       source: "joint centre: the origin of LHCoxa in flymimic_best_combined.osim (Özdil, Ning et al. 2025, FlyMimic) (= NeuroMechFly v2's); axes NeuroMechFly v2's"}
   - name: coxa_trochanter
@@ -210,7 +209,7 @@ joints:
          spring_ref: -1.880647,
          damping: {value: 0.02, provenance: estimated, source: "copied from the foreleg (the paper's MuJoCo variants)"},
          armature: {value: 0.0005, provenance: estimated, source: "copied from the foreleg (the paper's MuJoCo variants)"},
-         provenance: {kind: estimated, source: "range = recorded range -148.9..-62.7 deg widened by 21.6 deg each side (max(10 deg, 25 % of the span)) from IK of walking_df3d_210902_PR_fly1_pose3d.csv (DeepFly3D tethered walking, NeuroMechFly v2-aligned): LH and RH (mirrored), 200 frames (LH 100, RH 100), CTr yaw and roll not DoFs of this leg (1-DoF CTr, see the CTr joint); frames inside: LH 100/100, RH 100/100; no literature range found for this DoF (NeuroMechFly v2's leg joints are unlimited: source/nmf_legs_LF_LM_LH.json); default = the LH frame nearest its median pose"}}
+         provenance: {kind: estimated, source: "range = recorded range -148.9..-62.7 deg widened by 21.6 deg each side (max(10 deg, 25 % of the span)) from IK of walking_df3d_210902_PR_fly1_pose3d.csv (DeepFly3D tethered walking, NeuroMechFly v2-aligned): LH and RH (mirrored), 200 frames (LH 100, RH 100), no CTr yaw or roll (the 1-DoF CTr of the joints' note); frames inside: LH 100/100, RH 100/100; no literature range found for this DoF (NeuroMechFly v2's leg joints are unlimited: source/nmf_legs_LF_LM_LH.json); default = the LH frame nearest its median pose"}}
     provenance: {kind: literature,
       source: "joint centre: the origin of LHFemur in flymimic_best_combined.osim (Özdil, Ning et al. 2025, FlyMimic) (= NeuroMechFly v2's); axes NeuroMechFly v2's"}
   - name: femur_tibia
@@ -232,7 +231,7 @@ joints:
          spring_ref: 2.086901,
          damping: {value: 0.02, provenance: estimated, source: "copied from the foreleg (the paper's MuJoCo variants)"},
          armature: {value: 0.0005, provenance: estimated, source: "copied from the foreleg (the paper's MuJoCo variants)"},
-         provenance: {kind: estimated, source: "range = recorded range 70.1..152.4 deg widened by 20.6 deg each side (max(10 deg, 25 % of the span)) from IK of walking_df3d_210902_PR_fly1_pose3d.csv (DeepFly3D tethered walking, NeuroMechFly v2-aligned): LH and RH (mirrored), 200 frames (LH 100, RH 100), CTr yaw and roll not DoFs of this leg (1-DoF CTr, see the CTr joint); frames inside: LH 100/100, RH 100/100; no literature range found for this DoF (NeuroMechFly v2's leg joints are unlimited: source/nmf_legs_LF_LM_LH.json); default = the LH frame nearest its median pose"}}
+         provenance: {kind: estimated, source: "range = recorded range 70.1..152.4 deg widened by 20.6 deg each side (max(10 deg, 25 % of the span)) from IK of walking_df3d_210902_PR_fly1_pose3d.csv (DeepFly3D tethered walking, NeuroMechFly v2-aligned): LH and RH (mirrored), 200 frames (LH 100, RH 100), no CTr yaw or roll (the 1-DoF CTr of the joints' note); frames inside: LH 100/100, RH 100/100; no literature range found for this DoF (NeuroMechFly v2's leg joints are unlimited: source/nmf_legs_LF_LM_LH.json); default = the LH frame nearest its median pose"}}
     provenance: {kind: literature,
       source: "joint centre: the origin of LHTibia in flymimic_best_combined.osim (Özdil, Ning et al. 2025, FlyMimic) (= NeuroMechFly v2's); axes NeuroMechFly v2's"}
 

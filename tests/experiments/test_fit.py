@@ -149,6 +149,8 @@ def test_a_feasibility_margin_needs_the_feasibility_objective():
     with pytest.raises(ValueError, match="objectives=paper\\+feasibility"):
         FitConfig.model_validate(_cfg(feasibility_margin=1.5))
     assert FitConfig.model_validate(_cfg(feasibility_margin=1.5, objectives="paper+feasibility")).feasibility_margin == 1.5
+    with pytest.raises(ValueError, match="finite"):  # 1/inf: no active force at all
+        FitConfig.model_validate(_cfg(feasibility_margin="inf", objectives="paper+feasibility"))
 
 
 def test_failing_candidates_are_penalised_and_reported(model):
@@ -264,7 +266,7 @@ def test_fit_with_an_armature_override_writes_it_into_the_fitted_spec(model, tmp
 def test_a_fitted_spec_inside_the_results_folder_survives_the_run(model, tmp_path, monkeypatch):
     """fitted_spec=OUTDIR/x.yaml: the run's folder is swapped in when it finishes, so the spec is written into the
     staging folder that becomes OUTDIR (it was written into OUTDIR and deleted by the swap); its `extends` still
-    reaches the base spec, and summary.json names it where it is."""
+    reaches the base spec, and summary.json names it where it is; a rerun into OUTDIR is not refused."""
     from flycompile.experiments.fit import Fit
 
     monkeypatch.chdir(tmp_path)
@@ -274,6 +276,11 @@ def test_a_fitted_spec_inside_the_results_folder_survives_the_run(model, tmp_pat
     assert spec.is_file() and (tmp_path / "out" / "foreleg_fitted_right.yaml").is_file()
     assert Path(res.summary["fitted_spec"]).resolve() == spec.resolve()
     assert load_model(spec).dof_names == model.dof_names
+    # the rerun of the same command: the previous run's fitted spec in OUTDIR is an output, not an input it refuses
+    spec.write_text("# the previous run's\n" + spec.read_text())
+    Fit().run(model, config=_cfg(warmup_generations=1, finetune_generations=0, fitted_spec="out/foreleg_fitted.yaml"),
+              seed=3, outdir=Path("out"))
+    assert spec.is_file() and "# the previous run's" not in spec.read_text()
 
 
 @pytest.mark.parametrize("armature", [None, 5e-5])

@@ -282,6 +282,19 @@ def test_leg_specs_are_what_make_legs_produces(tmp_path):
             f"specs/drosophila/{name} is stale: rerun python -m specs.drosophila.generators.make_legs"
 
 
+def test_the_lock_costs_the_specs_state_are_scripts_leg_dofs_measurement():
+    """make_legs.LOCK_COST_UM (written into hindleg.yaml's description) is results/leg_dofs/leg_dofs.json rounded:
+    the worst keypoint residual (median, p95 um) with the 3-DoF CTr and with the CTr yaw and roll held at 0."""
+    mod = generator("make_legs")
+    rec = json.loads((SPECS.parents[1] / "results" / "leg_dofs" / "leg_dofs.json").read_text())["legs"]
+    for leg, sides in mod.LOCK_COST_UM.items():
+        for side, (free, hinge) in sides.items():
+            got = [tuple(round(x) for x in rec[leg][way]["residual_um"][side]["worst"])
+                   for way in ("3-DoF CTr", "CTr yaw and roll held at 0")]
+            assert got == [tuple(free), tuple(hinge)], (leg, side, got)
+    assert set(mod.LOCKED) <= set(mod.LOCK_COST_UM)  # every lock has its measured cost
+
+
 # ----------------------------------------------------------------------------- the fly
 
 
@@ -296,6 +309,15 @@ def test_fly_is_composed_not_copied_and_reproducible():
     assert fitted.read_text() == mod.fly_text(mod.FITTED)
     text = fitted.read_text()
     assert "include:" in text and "bodies:" not in text and all(f in text for f in mod.FITTED.values())
+
+
+@pytest.mark.parametrize("name", ["fly.yaml", "fly_fitted.yaml"])
+def test_the_fly_description_counts_its_own_dofs(name):
+    """The DoF count in fly.yaml's and fly_fitted.yaml's descriptions is that of the composed model (a fitted leg's
+    spec restates its joints, so it can have DoFs its generated spec no longer has)."""
+    m = flycompile.load_model(SPECS / name)
+    said = re.search(r"six legs on the thorax \((\d+) DoFs", m.description)
+    assert said and int(said.group(1)) == len(m.dofs), (said and said.group(1), len(m.dofs))
 
 
 def test_fly_has_six_legs(fly):
@@ -418,6 +440,8 @@ def test_a_fitted_leg_is_its_spec_with_fitted_muscles_inside_the_fits_ranges(mod
 
     base, fit = models[leg], flycompile.load_model(FITTED[leg])
     assert fit.bodies == base.bodies and [m.name for m in fit.muscles] == [m.name for m in base.muscles]
+    # the fit restates the armature it ran with under joints: the DoFs and their ranges must stay the spec's
+    assert fit.dof_names == base.dof_names and [d.range for d in fit.dofs] == [d.range for d in base.dofs]
     r = Ranges()
     by_name = {m.name: m for m in base.muscles}
     for m in fit.muscles:
