@@ -293,7 +293,7 @@ def _plots(outdir: Path, model, out: ReplayOutput) -> None:
 
 
 def load_reference(model, cfg: ReplayConfig):
-    from flycompile.motion.core import Motion, MotionError
+    from flycompile.motion.core import ExtraDofs, Motion, MotionError
     from flycompile.motion.formats import load_motion
     from flycompile.sim.static_opt import opensim_derivatives
 
@@ -319,6 +319,8 @@ def load_reference(model, cfg: ReplayConfig):
                 raise
             try:
                 mo = _motion_for_leg(cfg, model)
+            except ExtraDofs:  # the leg is there, with DoFs the model lacks: that, not the other legs' columns
+                raise
             except MotionError:
                 raise e from None
     if cfg.frames is not None:

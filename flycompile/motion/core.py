@@ -27,11 +27,19 @@ class MotionError(FlycompileError):
     """A reference-motion file or its column mapping is invalid (names file, row and column)."""
 
 
+class ExtraDofs(MotionError):
+    """A motion's leg has DoFs, away from 0, that the model does not have (:meth:`Motion.for_leg`)."""
+
+
+
 #: unit plausibility of recorded data (``check_units``): angles beyond ±2π or spanning more than 2π on a DoF
 #: are degrees read as radians; a median time step above 1 s (< 1 Hz) or below 10 µs (> 100 kHz) is a time
 #: column in ms (or µs) read as s, or a rate given in the wrong unit
 MAX_ANGLE_RAD = 2 * math.pi
 MIN_RATE_HZ = 1.0
+#: rad: a motion column of a DoF the model lacks, for the leg being read, may be this far from 0 everywhere (a DoF
+#: held at 0, e.g. NeuroMechFly's absent CTr yaw written as 0); beyond it the column describes another pose
+HELD_TOL_RAD = 1e-3
 MAX_RATE_HZ = 1e5
 
 
@@ -151,6 +159,19 @@ class Motion:
             hint = f" (to read {src!r} as another leg, name that leg: the window's `leg`)" if renaming else ""
             raise MotionError(f"{what or self.source}: the motion{how} has no data for DoF(s) {', '.join(absent)}"
                               f"{hint}; its DoFs: {', '.join(self.dof_names)}")
+        leg = dst or src
+        if leg:  # the leg's own columns of DoFs the model does not have: a pose the model cannot take, if they move
+            extra = [i for i, n in enumerate(names) if n is not None and leg in n and n not in dof_names
+                     and np.nanmax(np.abs(self.q[:, i]), initial=0.0) > HELD_TOL_RAD]
+            if extra:
+                span = ", ".join(f"{self.dof_names[i]} ({np.degrees(np.nanmin(self.q[:, i])):.1f}.."
+                                 f"{np.degrees(np.nanmax(self.q[:, i])):.1f} deg)" for i in extra)
+                raise ExtraDofs(
+                    f"{what or self.source}: the motion's leg {leg!r} has DoFs this model does not have, away from 0: "
+                    f"{span}. The other angles are of a pose with those DoFs, which this model cannot take (e.g. a "
+                    "motion made for a 3-DoF coxa-trochanter on a leg with a 1-DoF one): solve the motion again on "
+                    "this model (the ik experiment, or scripts/make_sixleg_motion.py for the bundled walking), or map "
+                    "the columns yourself with the replay's `columns` setting")
         order = [names.index(d) for d in dof_names]
         how = ({"renamed": {"from": src, "to": dst}} if renaming else
                {"selected_leg": dst} if dst else {"selected_dofs": len(order)})

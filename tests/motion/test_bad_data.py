@@ -398,3 +398,43 @@ def test_replay_takes_the_loader_options_as_a_setting_and_refuses_a_one_frame_wi
     one = subprocess.run(run + ["--set", "motion_options={\"angle_unit\": \"deg\"}", "--set", "frames=[0,1]",
                                 "-o", str(tmp_path / "c")], capture_output=True, text=True, cwd=ROOT)
     assert one.returncode == 1 and "at least 2" in one.stderr, one.stderr[-2000:]
+
+
+def test_a_legs_dofs_the_model_lacks_are_refused_when_they_move(tmp_path, capsys):
+    """A motion of a leg with more DoFs than the model (a motion made for the 3-DoF coxa-trochanter, read on the
+    1-DoF hind leg) describes poses the model cannot take: refused naming the DoFs and their spans, not silently
+    dropped; a DoF held at 0 (NeuroMechFly's absent CTr yaw written as 0) and other legs' columns are fine."""
+    from flycompile.motion.core import ExtraDofs, Motion
+
+    t = np.linspace(0.0, 0.1, 11)
+    swing = 0.2 * np.sin(40 * t)
+    names = ("joint_LHCoxa_yaw", "joint_LHTrochanter_yaw", "joint_LMTrochanter_yaw")
+
+    def motion(ctr_yaw):
+        q = np.stack([swing, ctr_yaw, swing], axis=1)
+        return Motion(t=t, q=q, qd=np.zeros_like(q), qdd=np.zeros_like(q), mask=np.ones(len(t), bool),
+                      dof_names=names, source="m.npz")
+
+    span = re.escape(f"joint_LHTrochanter_yaw ({np.degrees(swing.min()):.1f}..{np.degrees(swing.max()):.1f} deg)")
+    with pytest.raises(ExtraDofs, match=r"leg 'LH' has DoFs this model does not have.*" + span):
+        motion(swing).for_leg(["joint_LHCoxa_yaw"], dst="LH")
+    held = motion(np.zeros_like(t)).for_leg(["joint_LHCoxa_yaw"], dst="LH")  # held at 0: the same pose
+    assert held.dof_names == ("joint_LHCoxa_yaw",) and np.array_equal(held.q[:, 0], swing)
+    # read as another leg (the right hind leg's columns as the left's), the renamed leg's columns are what count
+    right = Motion(t=t, q=np.stack([swing, swing], axis=1), qd=np.zeros((11, 2)), qdd=np.zeros((11, 2)),
+                   mask=np.ones(11, bool), dof_names=("joint_RHCoxa_yaw", "joint_RHTrochanter_yaw"), source="r.npz")
+    with pytest.raises(ExtraDofs, match="joint_RHTrochanter_yaw"):
+        right.for_leg(["joint_LHCoxa_yaw"], src="RH", dst="LH")
+    # the replay says so (exit 1), instead of replaying the other angles of that pose
+    from flycompile.motion.formats import save_motion
+
+    hind = ROOT / "specs" / "drosophila" / "hindleg.yaml"
+    dofs = (*flycompile.load_model(hind).dof_names, "joint_LHTrochanter_yaw")
+    q = np.tile(swing[:, None], (1, len(dofs))) + np.asarray([d.default for d in flycompile.load_model(hind).dofs]
+                                                             + [0.0])
+    path = save_motion(Motion(t=t, q=q, qd=np.zeros_like(q), qdd=np.zeros_like(q), mask=np.ones(len(t), bool),
+                              dof_names=dofs, source="m.npz"), tmp_path / "m.npz")
+    rc = main(["run", "replay", str(hind), "--set", f"motion={path}",
+               "--set", "leg=LH", "--set", "progress=false", "-o", str(tmp_path / "out")])
+    err = capsys.readouterr().err
+    assert rc == 1 and "joint_LHTrochanter_yaw" in err and "cannot take" in err and "Traceback" not in err
