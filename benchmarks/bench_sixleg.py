@@ -21,7 +21,9 @@ Reserves (``--reserves``, default 1 µN·mm on every DoF): the middle and hind l
 nothing; the reserves' share is printed per leg.
 
 Run:  nice -n 10 python benchmarks/bench_sixleg.py [--frames 0 496] [--repeats 1] [--plots] [--video]
-          [--reserves 1.0] [--out results.json]
+          [--reserves 1.0] [--workers 1] [--out results.json]
+
+``--workers N`` replays the six legs N at a time (the replay's ``workers`` setting; one leg is one leg either way).
 """
 
 from __future__ import annotations
@@ -73,6 +75,8 @@ def main(argv=None) -> int:
     ap.add_argument("--plots", action="store_true")
     ap.add_argument("--video", action="store_true")
     ap.add_argument("--no-whole", action="store_true", help="skip the whole-fly-at-once comparison")
+    ap.add_argument("--workers", type=int, default=1,
+                    help="the six-leg run's `workers`: legs replayed at once in this many processes (default 1)")
     ap.add_argument("--out", default=None, help="write the numbers as JSON here")
     a = ap.parse_args(argv)
 
@@ -85,7 +89,7 @@ def main(argv=None) -> int:
     base = {"reserves": a.reserves or None, "plots": a.plots, "progress": False, "video": a.video}
     if a.frames:
         base["frames"] = list(a.frames)
-    out: dict = {"motion": MOTION.name, "settings": base, "repeats": a.repeats}
+    out: dict = {"motion": MOTION.name, "settings": base, "repeats": a.repeats, "workers": a.workers}
     with tempfile.TemporaryDirectory(prefix="bench-sixleg-") as tmp:
         tmp = Path(tmp)
         cfg_all = ReplayConfig(motion=str(MOTION), **base)
@@ -98,8 +102,9 @@ def main(argv=None) -> int:
         timed_run(fly, dict(cfg_one, frames=[84, 90], plots=False, video=False), tmp / "warmup", 1)
         t_one, r_one = timed_run(fly, cfg_one, tmp / "one", a.repeats)
         print(f"one leg ({ONE}): {t_one:.2f} s", flush=True)
-        t_all, r_all = timed_run(fly, dict(base, motion=str(MOTION)), tmp / "all", a.repeats)
-        print(f"six legs: {t_all:.2f} s  ({t_all / t_one:.2f}x one leg)", flush=True)
+        t_all, r_all = timed_run(fly, dict(base, motion=str(MOTION), workers=a.workers), tmp / "all", a.repeats)
+        print(f"six legs ({a.workers} worker{'s' if a.workers > 1 else ''}): {t_all:.2f} s  "
+              f"({t_all / t_one:.2f}x one leg)", flush=True)
         s = r_all.summary
         out["one_leg"] = {"leg": ONE, "seconds": t_one, "stages_s": r_one.summary["timings_s"]}
         out["six_legs"] = {"seconds": t_all, "ratio_to_one_leg": t_all / t_one, "timings_s": s["timings_s"],

@@ -93,6 +93,9 @@ class ReplayConfig(ReplaySettings, ExperimentConfig):
                                "on a multi-leg model): every leg, leg by leg on the fixed thorax (the legs are "
                                "dynamically independent; checked), from a motion with every leg's DoFs, into one "
                                "results folder (per leg under legs/<leg>/; flycompile.experiments.replay_fly)")
+    workers: int = Field(default=1, ge=1, description="leg=all on a multi-leg model: replay this many legs at once, in "
+                         "local worker processes (1: one after another). The legs are independent, so their results "
+                         "are the same either way; only the wall time changes")
     motion_leg: Optional[str] = Field(default=None, description="leg prefix in the motion's DoF names when it was "
                                       "recorded for another leg: e.g. 'LF' to replay walking.npz on leg RF (DoF "
                                       "names LF -> RF; a mirrored leg takes the same angles)")

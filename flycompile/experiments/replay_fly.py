@@ -197,38 +197,69 @@ def run_fly(model, config, outdir: Path, *, load_reference, write_outputs) -> tu
     mo = load_reference(model, config)  # the whole fly's motion, in the model's DoF order
     coupling = structural_independence(model, legs)
     per_leg, outs, seconds = {}, {}, {}
-    for k, (lab, sub) in enumerate(legs.items()):
-        if config.progress:
-            import sys
+    masks = {lab: leg_mask(mo, lab) for lab in legs}
+    motions = {lab: leg_motion(mo, sub.dof_names, masks[lab]) for lab, sub in legs.items()}
+    workers = min(int(getattr(config, "workers", 1) or 1), len(legs))
+    pool, futures = None, {}
+    if workers > 1:  # the legs are independent: replayed at once, written below in the legs' order
+        from flycompile.parallel import Pool
 
-            print(f"replay: leg {lab} ({k + 1} of {len(legs)})", file=sys.stderr, flush=True)
-        t1 = time.perf_counter()
-        own = leg_mask(mo, lab)
-        lm = leg_motion(mo, sub.dof_names, own)
-        out = replay(sub, lm, leg_config(config, sub), progress=config.progress)
-        d = outdir / LEGS_DIR / lab
-        d.mkdir(parents=True, exist_ok=True)
-        s = write_outputs(d, sub, out, plots=config.plots)
-        s["leg"] = {"prefix": labels[lab], "model": sub.name, "dofs": list(sub.dof_names),
-                    "muscles": list(sub.muscle_names), "folder": f"{LEGS_DIR}/{lab}",
-                    "mask": "the leg's own good samples (motion provenance bad_samples_by_leg)" if own is not None
-                    else "the motion's (good on every leg)"}
-        s["motion"]["bad_samples_in_motion"] = int((~lm.mask).sum())
-        if "forward_dynamics" in s:
-            s["forward_dynamics"]["timestep_s"] = config.timestep
-        seconds[lab] = time.perf_counter() - t1
-        s["timings_s"]["leg_total_s"] = seconds[lab]
-        per_leg[lab], outs[lab] = s, out
+        pool = Pool(workers=workers)
+        futures = {lab: pool.submit(_replay_leg, sub, motions[lab], leg_config(config, sub))
+                   for lab, sub in legs.items()}
+    try:
+        for k, (lab, sub) in enumerate(legs.items()):
+            if config.progress:
+                import sys
+
+                print(f"replay: leg {lab} ({k + 1} of {len(legs)})", file=sys.stderr, flush=True)
+            if pool is None:
+                t1, worker_s = time.perf_counter(), 0.0
+                out = replay(sub, motions[lab], leg_config(config, sub), progress=config.progress)
+            else:  # a leg's time: its replay's in the worker, then its files here (the legs overlap in wall time)
+                out, worker_s = futures[lab].result()
+                t1 = time.perf_counter()
+            _write_leg(lab, sub, out, masks[lab], motions[lab], labels, config, outdir, write_outputs, per_leg,
+                       outs)
+            seconds[lab] = worker_s + time.perf_counter() - t1
+            per_leg[lab]["timings_s"]["leg_total_s"] = seconds[lab]
+    finally:
+        if pool is not None:
+            pool.close()
     total = time.perf_counter() - t_start
     summary = {
         "motion": {"source": str(mo.source), "frames": int(len(mo.t)), "duration_s": float(mo.t[-1] - mo.t[0]),
                    "rate_hz": mo.rate_hz, "bad_samples_in_motion": int((~mo.mask).sum())},
         "legwise": {"mode": "leg by leg (the legs are dynamically independent on the fixed thorax)",
-                    "legs": list(legs), "coupling": coupling},
+                    "legs": list(legs), "coupling": coupling, "workers": workers},
         "legs": per_leg,
         "timings_s": {"per_leg_s": seconds, "legs_total_s": float(sum(seconds.values())), "total_s": total},
     }
     return summary, (mo, legs, outs)
+
+
+def _replay_leg(sub, motion, settings):
+    """One leg's replay in a worker process: (the output, its wall time, s)."""
+    from flycompile.sim.replay import replay
+
+    t0 = time.perf_counter()
+    out = replay(sub, motion, settings, progress=False)
+    return out, time.perf_counter() - t0
+
+
+def _write_leg(lab, sub, out, own, lm, labels, config, outdir, write_outputs, per_leg, outs) -> None:
+    """A leg's files under legs/<leg>/ and its summary, as a one-leg replay writes them."""
+    d = outdir / LEGS_DIR / lab
+    d.mkdir(parents=True, exist_ok=True)
+    s = write_outputs(d, sub, out, plots=config.plots)
+    s["leg"] = {"prefix": labels[lab], "model": sub.name, "dofs": list(sub.dof_names),
+                "muscles": list(sub.muscle_names), "folder": f"{LEGS_DIR}/{lab}",
+                "mask": "the leg's own good samples (motion provenance bad_samples_by_leg)" if own is not None
+                else "the motion's (good on every leg)"}
+    s["motion"]["bad_samples_in_motion"] = int((~lm.mask).sum())
+    if "forward_dynamics" in s:
+        s["forward_dynamics"]["timestep_s"] = config.timestep
+    per_leg[lab], outs[lab] = s, out
 
 
 def fly_video(model, mo, legs: dict, outs: dict, path: Path, setting, *, progress: bool = True) -> dict:

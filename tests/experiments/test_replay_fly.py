@@ -212,3 +212,17 @@ def test_leg_rf_reads_its_own_columns_of_a_six_leg_motion(fly, tmp_path, capsys)
     code = main(["run", "replay", str(FLY), "-o", str(tmp_path / "c"), "--set", f"motion={lf}", "--set", "leg=RF",
                  "--set", "plots=false"])
     assert code == 1 and "unknown DoF 'joint_LFCoxa_yaw'" in capsys.readouterr().err
+
+
+def test_legs_replayed_at_once_give_the_legs_replayed_one_after_another(fly, six, tmp_path):
+    """workers=2 replays the legs in two worker processes; each leg's numbers and files are the serial run's."""
+    par = Replay().run(fly, config=dict(SHORT, motion=str(SIXLEG), workers=2), outdir=tmp_path / "par")
+    assert par.summary["legwise"]["workers"] == 2 and six.summary["legwise"]["workers"] == 1
+    for leg, s in six.summary["legs"].items():
+        p = par.summary["legs"][leg]
+        assert p["static_optimization"]["infeasible_frames"] == s["static_optimization"]["infeasible_frames"]
+        for dof, t in s["forward_dynamics"]["tracking"].items():
+            assert np.isclose(p["forward_dynamics"]["tracking"][dof]["r2"], t["r2"], rtol=0, atol=1e-12), (leg, dof)
+        a = np.loadtxt(six.outdir / "legs" / leg / "activations.csv", delimiter=",", skiprows=1)
+        b = np.loadtxt(par.outdir / "legs" / leg / "activations.csv", delimiter=",", skiprows=1)
+        np.testing.assert_allclose(b, a, rtol=0, atol=1e-12)
