@@ -31,16 +31,15 @@ class ExtraDofs(MotionError):
     """A motion's leg has DoFs, away from 0, that the model does not have (:meth:`Motion.for_leg`)."""
 
 
-
 #: unit plausibility of recorded data (``check_units``): angles beyond ±2π or spanning more than 2π on a DoF
 #: are degrees read as radians; a median time step above 1 s (< 1 Hz) or below 10 µs (> 100 kHz) is a time
 #: column in ms (or µs) read as s, or a rate given in the wrong unit
 MAX_ANGLE_RAD = 2 * math.pi
 MIN_RATE_HZ = 1.0
+MAX_RATE_HZ = 1e5
 #: rad: a motion column of a DoF the model lacks, for the leg being read, may be this far from 0 everywhere (a DoF
 #: held at 0, e.g. NeuroMechFly's absent CTr yaw written as 0); beyond it the column describes another pose
 HELD_TOL_RAD = 1e-3
-MAX_RATE_HZ = 1e5
 
 
 def nonfinite_word(x) -> str:
