@@ -46,6 +46,7 @@ from specs.drosophila.generators.make_legs import LOCKED  # noqa: E402
 SPECS = ROOT / "specs" / "drosophila"
 LEGS = {"LM": "midleg", "LH": "hindleg"}
 FITTED = ("CTr", "FTi", "TiTa")
+KEYS = ("Coxa_yaw", "Coxa_pitch", "Coxa_roll", "Trochanter_yaw", "Trochanter_pitch", "Trochanter_roll", "Tibia_pitch")
 
 
 def ways(leg: str) -> dict:
@@ -116,15 +117,11 @@ def main(argv=None) -> int:
                 lines.append(f"| {leg} | {w} | {side} | " + " | ".join(f"{s[k][0]:.0f} / {s[k][1]:.0f}"
                                                                      for k in (*FITTED, "worst")) + " |")
     lines += ["", "Share of the right leg's frames inside the left leg's recorded range (%):", "",
-              "| leg | CTr | " + " | ".join(f"{k}" for k in ("Coxa_yaw", "Coxa_pitch", "Coxa_roll", "Trochanter_yaw",
-                                                             "Trochanter_pitch", "Trochanter_roll", "Tibia_pitch"))
-              + " |", "|---|---|" + "---|" * 7]
+              "| leg | CTr | " + " | ".join(KEYS) + " |", "|---|---|" + "---|" * len(KEYS)]
     for leg, legres in result["legs"].items():
         for w, r in legres.items():
             p = r["right_inside_left_range_pct"]
-            lines.append(f"| {leg} | {w} | " + " | ".join(f"{p[k]:.0f}" if k in p else "—" for k in (
-                "Coxa_yaw", "Coxa_pitch", "Coxa_roll", "Trochanter_yaw", "Trochanter_pitch", "Trochanter_roll",
-                "Tibia_pitch")) + " |")
+            lines.append(f"| {leg} | {w} | " + " | ".join(f"{p[k]:.0f}" if k in p else "—" for k in KEYS) + " |")
     atomic_write_text(out / "leg_dofs.md", "\n".join(lines) + "\n")
     print("\n".join(lines))
     print(f"wrote {out / 'leg_dofs.json'} and {out / 'leg_dofs.md'}")

@@ -187,7 +187,6 @@ def run_fly(model, config, outdir: Path, *, load_reference, write_outputs) -> tu
     per leg) for the video.  ``load_reference``/``write_outputs``: the one-leg replay's (flycompile.experiments
     .replay), so a leg's files and numbers are exactly a one-leg replay's."""
     from flycompile.model.legs import select_leg
-    from flycompile.sim.replay import replay
 
     t_start = time.perf_counter()
     labels = leg_labels(model)
@@ -199,7 +198,7 @@ def run_fly(model, config, outdir: Path, *, load_reference, write_outputs) -> tu
     per_leg, outs, seconds = {}, {}, {}
     masks = {lab: leg_mask(mo, lab) for lab in legs}
     motions = {lab: leg_motion(mo, sub.dof_names, masks[lab]) for lab, sub in legs.items()}
-    workers = min(int(getattr(config, "workers", 1) or 1), len(legs))
+    workers = min(config.workers, len(legs))
     pool, futures = None, {}
     if workers > 1:  # the legs are independent: replayed at once, written below in the legs' order
         from flycompile.parallel import Pool
@@ -213,15 +212,14 @@ def run_fly(model, config, outdir: Path, *, load_reference, write_outputs) -> tu
                 import sys
 
                 print(f"replay: leg {lab} ({k + 1} of {len(legs)})", file=sys.stderr, flush=True)
-            if pool is None:
-                t1, worker_s = time.perf_counter(), 0.0
-                out = replay(sub, motions[lab], leg_config(config, sub), progress=config.progress)
-            else:  # a leg's time: its replay's in the worker, then its files here (the legs overlap in wall time)
-                out, worker_s = futures[lab].result()
-                t1 = time.perf_counter()
-            _write_leg(lab, sub, out, masks[lab], motions[lab], labels, config, outdir, write_outputs, per_leg,
-                       outs)
-            seconds[lab] = worker_s + time.perf_counter() - t1
+            # a leg's time: its replay's (in a worker, the legs overlapping in wall time), then its files here
+            out, replay_s = (futures[lab].result() if pool is not None else
+                             _replay_leg(sub, motions[lab], leg_config(config, sub), config.progress))
+            t1 = time.perf_counter()
+            per_leg[lab] = _leg_files(lab, sub, out, masks[lab], motions[lab], labels[lab], config, outdir,
+                                      write_outputs)
+            outs[lab] = out
+            seconds[lab] = replay_s + time.perf_counter() - t1
             per_leg[lab]["timings_s"]["leg_total_s"] = seconds[lab]
     finally:
         if pool is not None:
@@ -238,28 +236,28 @@ def run_fly(model, config, outdir: Path, *, load_reference, write_outputs) -> tu
     return summary, (mo, legs, outs)
 
 
-def _replay_leg(sub, motion, settings):
-    """One leg's replay in a worker process: (the output, its wall time, s)."""
+def _replay_leg(sub, motion, settings, progress: bool = False):
+    """One leg's replay (here or in a worker process): (the output, its wall time, s)."""
     from flycompile.sim.replay import replay
 
     t0 = time.perf_counter()
-    out = replay(sub, motion, settings, progress=False)
+    out = replay(sub, motion, settings, progress=progress)
     return out, time.perf_counter() - t0
 
 
-def _write_leg(lab, sub, out, own, lm, labels, config, outdir, write_outputs, per_leg, outs) -> None:
-    """A leg's files under legs/<leg>/ and its summary, as a one-leg replay writes them."""
+def _leg_files(lab, sub, out, own, lm, prefix, config, outdir, write_outputs) -> dict:
+    """A leg's files under legs/<leg>/, as a one-leg replay writes them; returns its summary."""
     d = outdir / LEGS_DIR / lab
     d.mkdir(parents=True, exist_ok=True)
     s = write_outputs(d, sub, out, plots=config.plots)
-    s["leg"] = {"prefix": labels[lab], "model": sub.name, "dofs": list(sub.dof_names),
+    s["leg"] = {"prefix": prefix, "model": sub.name, "dofs": list(sub.dof_names),
                 "muscles": list(sub.muscle_names), "folder": f"{LEGS_DIR}/{lab}",
                 "mask": "the leg's own good samples (motion provenance bad_samples_by_leg)" if own is not None
                 else "the motion's (good on every leg)"}
     s["motion"]["bad_samples_in_motion"] = int((~lm.mask).sum())
     if "forward_dynamics" in s:
         s["forward_dynamics"]["timestep_s"] = config.timestep
-    per_leg[lab], outs[lab] = s, out
+    return s
 
 
 def fly_video(model, mo, legs: dict, outs: dict, path: Path, setting, *, progress: bool = True) -> dict:

@@ -80,10 +80,9 @@ def into_staging(path: str | Path, staging: Path) -> Path:
     ``staging``: a file a run writes into its own target folder must go into the staging folder, or the swap at the
     end of the run (:meth:`ResultsFolder.commit`) replaces the folder and the file with it."""
     path, staging = Path(path), Path(staging)
-    name = staging.name
-    if not (name.startswith(".") and name.endswith(".partial")):
+    target = staging.parent / staging.name[1:].removesuffix(".partial")
+    if staging_path(target) != staging:  # not a staging folder
         return path
-    target = staging.parent / name[1:-len(".partial")]
     try:
         return staging / path.resolve().relative_to(target.resolve())
     except ValueError:

@@ -148,6 +148,9 @@ UNCOVERED_REASON = {
 # NeuroMechFly v2's legs have no CTr yaw either.  The middle leg keeps both: its keypoints need the CTr roll
 # (LOCK_COST_UM) and its fitted muscles drive it on the held-out right middle leg (results/fit_midleg_sym/).
 LOCKED = {"LH": ("Trochanter_yaw", "Trochanter_roll")}
+# the notes written into the specs (dof_note, lock_note, description) describe this one structure, the 1-DoF CTr
+if any(set(v) != {"Trochanter_yaw", "Trochanter_roll"} for v in LOCKED.values()):
+    raise SystemExit("make_legs.LOCKED: the spec notes describe only a 1-DoF CTr (no CTr yaw and roll); extend them")
 #: scripts/leg_dofs.py's measurement (results/leg_dofs/leg_dofs.json): median / 95th-percentile keypoint residual
 #: (um, worst of CTr, FTi, TiTa per frame) of the walking IK, 3-DoF CTr -> CTr yaw and roll held at 0, per side
 LOCK_COST_UM = {"LH": {"LH": ((21, 49), (28, 49)), "RH": ((23, 51), (33, 58))},
@@ -195,11 +198,8 @@ DOF_NOTE_YAW = (" The CTr yaw is the one DoF {NMF} does not have: range copied f
 
 
 def dof_note(leg: str) -> str:
-    kept = ("the foreleg's DoFs but the CTr yaw and roll" if set(locked(leg)) == {"Trochanter_yaw", "Trochanter_roll"}
-            else "the foreleg's 7 DoFs")
-    if locked(leg) and kept == "the foreleg's 7 DoFs":
-        raise SystemExit(f"{leg}: dof_note knows only the 1-DoF CTr (no CTr yaw and roll): extend it")
-    yaw = "" if "Trochanter_yaw" in locked(leg) else DOF_NOTE_YAW.format(NMF=NMF)
+    kept = "the foreleg's DoFs but the CTr yaw and roll" if locked(leg) else "the foreleg's 7 DoFs"
+    yaw = "" if locked(leg) else DOF_NOTE_YAW.format(NMF=NMF)
     return DOF_NOTE.format(NMF=NMF, leg=leg, kept=kept, yaw=yaw)
 
 
@@ -673,7 +673,7 @@ def _estimate_pose(leg: str, spec: dict, fore: Foreleg, base: Path) -> tuple[dic
             + ("the pose unique with the 1-DoF CTr" if locked(leg) else
                f"CTr yaw held at 0 ({NMF}'s 2-DoF CTr: the pose is then unique)")
             + f", bounds only selecting {NMF}'s branch (CTr pitch within -200..0 deg"
-            + ("" if "Trochanter_roll" in locked(leg) else ", CTr roll within -90..90 deg")
+            + ("" if locked(leg) else ", CTr roll within -90..90 deg")
             + f"; no frame reaches them), frame by frame (null space 'none'). Fit, worst keypoint residual: {fits}. "
             f"Range = the pooled recorded range widened by max({MARGIN_MIN_DEG:g} deg, {100 * MARGIN_FRAC:g} % of the "
             f"span) each side; {int(every.sum())} of {len(Qall)} frames have every DoF inside. No literature ranges "
